@@ -1,0 +1,80 @@
+"""Open a capture whatever its format, and read raw (untimed) serial dumps."""
+
+from __future__ import annotations
+
+import enum
+import os
+from collections.abc import Iterator
+from typing import NamedTuple
+
+from hrc.capture._stream import ByteSource, CaptureSource
+from hrc.capture.pcap import PcapReader, pcap_magic
+from hrc.capture.pcapng import SHB_TYPE_BYTES, PcapngReader
+from hrc.errors import CaptureError
+
+CaptureReader = PcapReader | PcapngReader
+
+
+class CaptureFormat(enum.StrEnum):
+    PCAP = "pcap"
+    PCAPNG = "pcapng"
+
+
+def sniff_format(head: bytes) -> CaptureFormat | None:
+    """The format whose magic number starts ``head`` (4 bytes suffice), if any."""
+    if pcap_magic(head) is not None:
+        return CaptureFormat.PCAP
+    if head[:4] == SHB_TYPE_BYTES:
+        return CaptureFormat.PCAPNG
+    return None
+
+
+def open_capture(source: CaptureSource, *, strict: bool = True) -> CaptureReader:
+    """A reader for a pcap (either byte order, µs or ns) or pcapng file.
+
+    The result iterates ``CaptureRecord``s and is a context manager; a file it
+    opened is closed when iteration ends. Anything that is not a capture raises
+    ``CaptureError("unknown_format")``: raw serial dumps carry no timestamps and
+    are read with ``iter_raw_chunks`` instead.
+    """
+    src = ByteSource(source)
+    try:
+        head = src.read(4)
+        src.unread(head)
+        fmt = sniff_format(head)
+        if fmt is CaptureFormat.PCAP:
+            return PcapReader(src, strict=strict)
+        if fmt is CaptureFormat.PCAPNG:
+            return PcapngReader(src, strict=strict)
+        if len(head) < 4:
+            raise CaptureError("truncated_header", f"file is {len(head)} bytes")
+        raise CaptureError(
+            "unknown_format",
+            f"first bytes 0x{head.hex()} are neither pcap nor pcapng"
+            " (a raw serial dump? read it with iter_raw_chunks)",
+        )
+    except BaseException:
+        src.close()
+        raise
+
+
+def iter_raw_chunks(path: str | os.PathLike[str], chunk_size: int = 4096) -> Iterator[bytes]:
+    """The bytes of a raw dump (no framing, no timing), ``chunk_size`` at a time."""
+    if chunk_size <= 0:
+        raise ValueError(f"chunk_size must be positive, got {chunk_size}")
+    with open(path, "rb") as f:
+        while chunk := f.read(chunk_size):
+            yield chunk
+
+
+class RawChunk(NamedTuple):
+    """A piece of a raw dump, shaped like a ``(t_ns, data)`` pair: a dump has no time."""
+
+    t_ns: None
+    data: bytes
+
+
+def read_raw_dump(path: str | os.PathLike[str], chunk: int = 4096) -> Iterator[RawChunk]:
+    """``iter_raw_chunks`` as ``(None, data)`` pairs, for code that unpacks pairs."""
+    for data in iter_raw_chunks(path, chunk):
+        yield RawChunk(None, data)

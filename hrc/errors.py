@@ -1,0 +1,33 @@
+"""Typed errors shared by every layer.
+
+Codecs raise one error type per concern so that callers can count and log a
+rejection without catching broad exceptions.
+"""
+
+from __future__ import annotations
+
+
+class HrcError(Exception):
+    """Base class of every error hrc raises on purpose."""
+
+
+class DecodeError(HrcError):
+    """Bytes that do not decode: a bad datagram, capture record or message.
+
+    ``reason`` is a short, stable, machine-friendly token (``"short"``,
+    ``"bad_magic"``, ``"bad_trailer"``, ...) used as a counter name; the message
+    says what was wrong for a human.
+    """
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+class CaptureError(DecodeError):
+    """A capture file that cannot be read (bad header, truncated record, ...)."""
+
+
+class TransportError(HrcError):
+    """A device or socket that cannot be opened or went away."""

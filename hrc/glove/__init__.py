@@ -1,0 +1,1 @@
+"""The pressure glove: firmware message format, sans-IO framer, transports, emulator."""

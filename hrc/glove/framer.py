@@ -1,0 +1,327 @@
+"""Sans-IO framer for the glove's doubled 6-byte messages.
+
+Feed it ``(bytes, arrival_time | None)`` as reads return; it yields
+``GloveFrame``s. A frame is emitted only when both copies of a message agree
+*and* the framer has evidence that the 12 bytes are one burst in the right
+phase. Evidence, strongest first (docs/glove-framing.md has the reasoning):
+
+* **silence**: a read that follows >= ``silence_s`` without bytes, and is no
+  bigger than a burst, starts a burst. A burst never spans such a silence.
+* **lock**: after a verified burst the next one is expected exactly 12 bytes
+  later (or a whole number of bursts later, after corrupt ones).
+* **chain**: a verified burst followed by another verified burst, with no
+  overlapping verified window that decodes to different values.
+
+Silence + lock emits at once; silence before and after (a gap-delimited burst)
+re-anchors the phase; lock alone or a chain alone needs lookahead so that any
+overlapping competitor is visible before deciding. A window that could be the
+wrong phase (255 is legal payload, so shifted windows can verify) is rejected,
+never guessed: zero false frames is the requirement, recall comes second.
+"""
+
+from __future__ import annotations
+
+import bisect
+import enum
+from dataclasses import dataclass
+from typing import Final
+
+from hrc.glove.message import BURST_SIZE, HEADER, MESSAGE_SIZE, NOMINAL_PERIOD_S, GloveFrame
+
+_FF: Final = bytes((HEADER,))
+# Per-byte marks on the first byte of a read that came after a time gap.
+_STALL: Final = 1
+_SILENCE: Final = 2
+
+
+class _Verdict(enum.Enum):
+    EMIT = enum.auto()
+    WAIT = enum.auto()
+    REJECT = enum.auto()
+
+
+@dataclass(slots=True)
+class FramerCounters:
+    frames: int = 0
+    bytes_in: int = 0
+    bytes_discarded: int = 0
+    #: Times phase was (re)acquired after being lost or moved.
+    resyncs: int = 0
+    #: Windows at an anchored position whose two copies disagreed.
+    rejected_pairs: int = 0
+    #: Verified windows refused because another phase was equally plausible.
+    ambiguous: int = 0
+    #: Message periods inferred lost (from the lock) before emitted frames.
+    missed: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {k: getattr(self, k) for k in self.__slots__}  # type: ignore[attr-defined]
+
+
+class GloveFramer:
+    """Turns the glove's byte stream into verified frames (see module docstring)."""
+
+    def __init__(
+        self,
+        *,
+        silence_s: float = 0.004,
+        period_s: float = NOMINAL_PERIOD_S,
+        max_projected_misses: int = 8,
+        hold_bursts: int = 64,
+    ) -> None:
+        if not 0 < silence_s < period_s:
+            raise ValueError("silence_s must be positive and shorter than the period")
+        self.silence_s = silence_s
+        self.period_s = period_s
+        self.max_projected_misses = max_projected_misses
+        # How far to look for the silence that ends a run of whole bursts.
+        self._run_horizon = (max_projected_misses + 1) * BURST_SIZE + 1
+        # How long to hold a window while rival phases both go on (~0.75 s).
+        self._hold_bytes = hold_bursts * BURST_SIZE
+        self.counters = FramerCounters()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (e.g. after reopening the device); counters stay."""
+        self._buf = bytearray()
+        self._bnd = bytearray()  # _SILENCE/_STALL on the first byte of a read after a gap
+        self._base = 0  # absolute index of _buf[0]
+        self._pos = 0  # absolute index of the next candidate start
+        self._read_ends: list[int] = []  # absolute end index of each buffered read
+        self._read_times: list[float | None] = []
+        self._last_t: float | None = None
+        self._timed = False
+        self._lock: int | None = None
+        self._last_frame_t: float | None = None
+        self._resync_pending = True
+
+    @property
+    def locked(self) -> bool:
+        return self._lock is not None
+
+    def feed(self, data: bytes, t: float | None = None) -> list[GloveFrame]:
+        """Add one read's bytes (``t``: when the read returned); return new frames."""
+        self.counters.bytes_in += len(data)
+        if data:
+            boundary = 0
+            if t is not None:
+                self._timed = True
+                if self._last_t is not None and t - self._last_t >= self.silence_s:
+                    # A small read after silence starts a burst; a big one is a host
+                    # stall whose first byte may be anywhere. No burst spans either.
+                    boundary = _SILENCE if len(data) <= BURST_SIZE else _STALL
+                self._last_t = t
+            self._buf += data
+            self._bnd.append(boundary)
+            self._bnd += bytes(len(data) - 1)
+            self._read_ends.append(self._base + len(self._buf))
+            self._read_times.append(t)
+        elif t is not None:
+            self._last_t = t if self._last_t is None else max(self._last_t, t)
+        return self._scan(final=False)
+
+    def flush(self) -> list[GloveFrame]:
+        """End of input: decide what can be decided with the bytes at hand."""
+        return self._scan(final=True)
+
+    # -- internals -----------------------------------------------------------
+
+    def _valid(self, i: int) -> bool:
+        """Both copies agree and no silence falls inside the window (relative ``i``)."""
+        b = self._buf
+        if b[i] != HEADER or b[i + MESSAGE_SIZE] != HEADER:
+            return False
+        if b[i + 1 : i + MESSAGE_SIZE] != b[i + MESSAGE_SIZE + 1 : i + BURST_SIZE]:
+            return False
+        return not (self._timed and any(self._bnd[i + 1 : i + BURST_SIZE]))
+
+    def _bytes_valid(self, j: int) -> bool:
+        b = self._buf
+        return (
+            b[j] == HEADER
+            and b[j + MESSAGE_SIZE] == HEADER
+            and b[j + 1 : j + MESSAGE_SIZE] == b[j + MESSAGE_SIZE + 1 : j + BURST_SIZE]
+        )
+
+    def _competitors(self, i: int, lo: int) -> list[int]:
+        """Verified windows overlapping ``i`` that decode to other values."""
+        payload = self._buf[i + 1 : i + MESSAGE_SIZE]
+        hi = min(i + BURST_SIZE, len(self._buf) - BURST_SIZE + 1)
+        return [
+            j
+            for j in range(max(lo, i - BURST_SIZE + 1), hi)
+            if j != i and self._valid(j) and self._buf[j + 1 : j + MESSAGE_SIZE] != payload
+        ]
+
+    def _chain_end(self, j: int) -> tuple[int, bool]:
+        """End of the run of bursts in phase with ``j`` (one corrupt burst is
+        bridged, two in a row end it), and whether the data ran out first."""
+        n = len(self._buf)
+        end = j + BURST_SIZE
+        k = j + BURST_SIZE
+        misses = 0
+        while k + BURST_SIZE <= n:
+            if self._valid(k):
+                end = k + BURST_SIZE
+                misses = 0
+            else:
+                misses += 1
+                if misses > 1:
+                    return end, False
+            k += BURST_SIZE
+        return end, True
+
+    def _resolve(self, i: int, lo: int, final: bool, *, need_chain: bool) -> _Verdict:
+        """Pick the phase whose run of bursts outlives every rival's by a burst.
+
+        A wrong phase made valid by 255 payload dies when the payload changes;
+        the true phase goes on. While rivals both go on, hold (up to a bound).
+        """
+        if len(self._buf) < i + 2 * BURST_SIZE and not final:
+            return _Verdict.WAIT  # rivals overlapping this window are not all visible yet
+        rivals = self._competitors(i, lo)
+        if not rivals and not need_chain:
+            return _Verdict.EMIT
+        forced = final or len(self._buf) - i >= self._hold_bytes
+        mine, alive = self._chain_end(i)
+        if not rivals:
+            if mine >= i + 2 * BURST_SIZE:
+                return _Verdict.EMIT
+            return _Verdict.WAIT if alive and not forced else _Verdict.REJECT
+        best = 0
+        rival_alive = False
+        for j in rivals:
+            end, a = self._chain_end(j)
+            best = max(best, end)
+            rival_alive = rival_alive or a
+        if rival_alive and not alive and not forced:
+            return _Verdict.REJECT if mine < best else _Verdict.WAIT
+        if mine >= best + BURST_SIZE and (not rival_alive or forced):
+            return _Verdict.EMIT
+        if (alive or rival_alive) and not forced:
+            return _Verdict.WAIT
+        self.counters.ambiguous += 1
+        return _Verdict.REJECT
+
+    def _decide(self, i: int, final: bool) -> _Verdict:
+        n = len(self._buf)
+        a = self._base + i
+        lock = self._lock
+        anchored_lock = (
+            lock is not None
+            and a >= lock
+            and (a - lock) % BURST_SIZE == 0
+            and (a - lock) // BURST_SIZE <= self.max_projected_misses
+        )
+        silence_before = self._timed and self._bnd[i] == _SILENCE
+        if silence_before and anchored_lock:
+            return _Verdict.EMIT
+        lo = self._pos - self._base
+        if self._timed and (silence_before or anchored_lock):
+            # The next silence ends a run of whole bursts when no byte was lost
+            # or added since this (anchored) start: the run is then in phase.
+            horizon = min(n, i + self._run_horizon)
+            nxt = self._bnd.find(_SILENCE, i + 1, horizon)
+            if nxt >= 0:
+                if (nxt - i) % BURST_SIZE == 0:
+                    return _Verdict.EMIT
+            elif horizon < i + self._run_horizon and not final:
+                return _Verdict.WAIT
+        anchored = silence_before or anchored_lock
+        if self._timed:
+            # Timing is available but did not settle the phase (a host stall
+            # merged reads): refuse rather than guess between verified phases.
+            if len(self._buf) < i + (2 if anchored else 3) * BURST_SIZE:
+                # At the end of a capture the rivals cannot all be seen: refuse.
+                return _Verdict.REJECT if final else _Verdict.WAIT
+            if not anchored and (
+                len(self._buf) < i + 2 * BURST_SIZE or not self._valid(i + BURST_SIZE)
+            ):
+                return _Verdict.REJECT  # a lone window is no evidence of phase
+            if self._competitors(i, lo) or (
+                not anchored and self._competitors(i + BURST_SIZE, lo)
+            ):
+                self.counters.ambiguous += 1
+                return _Verdict.REJECT
+            return _Verdict.EMIT
+        return self._resolve(i, lo, final, need_chain=not anchored)
+
+    def _time_of(self, abs_index: int) -> float | None:
+        k = bisect.bisect_right(self._read_ends, abs_index)
+        return self._read_times[k] if k < len(self._read_times) else None
+
+    def _scan(self, final: bool) -> list[GloveFrame]:
+        out: list[GloveFrame] = []
+        buf = self._buf
+        c = self.counters
+        while True:
+            i = self._pos - self._base
+            if len(buf) - i < BURST_SIZE:
+                break
+            if buf[i] != HEADER:
+                # Skip straight to the next header byte.
+                nxt = buf.find(_FF, i + 1)
+                step = (nxt if nxt >= 0 else len(buf)) - i
+                self._advance(step)
+                continue
+            if not self._valid(i):
+                if self._lock is not None and self._base + i == self._lock:
+                    c.rejected_pairs += 1
+                self._advance(1)
+                continue
+            verdict = self._decide(i, final)
+            if verdict is _Verdict.WAIT:
+                break
+            if verdict is _Verdict.REJECT:
+                self._advance(1)
+                continue
+            out.append(self._emit(i))
+        self._compact()
+        return out
+
+    def _advance(self, step: int) -> None:
+        self._pos += step
+        self.counters.bytes_discarded += step
+        lock = self._lock
+        if lock is not None and self._pos > lock + self.max_projected_misses * BURST_SIZE:
+            self._lock = None
+            self._resync_pending = True
+
+    def _emit(self, i: int) -> GloveFrame:
+        a = self._base + i
+        c = self.counters
+        lock = self._lock
+        missed = 0
+        resync = False
+        if lock is not None and a >= lock and (a - lock) % BURST_SIZE == 0:
+            missed = (a - lock) // BURST_SIZE
+        else:
+            resync = True
+            c.resyncs += 1
+        t = self._time_of(a + BURST_SIZE - 1)
+        if resync and t is not None and self._last_frame_t is not None:
+            missed = max(0, round((t - self._last_frame_t) / self.period_s) - 1)
+        if self._resync_pending:
+            resync = True
+            self._resync_pending = False
+        p = self._buf[i + 1 : i + MESSAGE_SIZE]
+        frame = GloveFrame((p[0], p[1], p[2], p[3], p[4]), t, missed, resync, a)
+        self._pos = a + BURST_SIZE
+        self._lock = self._pos
+        if t is not None:
+            self._last_frame_t = t
+        c.frames += 1
+        c.missed += missed
+        return frame
+
+    def _compact(self) -> None:
+        drop = self._pos - self._base
+        if drop <= 0:
+            return
+        del self._buf[:drop]
+        del self._bnd[:drop]
+        self._base = self._pos
+        k = bisect.bisect_right(self._read_ends, self._base)
+        if k:
+            del self._read_ends[:k]
+            del self._read_times[:k]
