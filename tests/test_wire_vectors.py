@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -44,13 +46,34 @@ NAMES = sorted(p.stem for p in VECTOR_DIR.glob("*.bin"))
 AXES = ("x", "y", "z")
 
 ALL_REASONS = {
-    "short", "long", "bad_magic", "bad_version", "bad_kind", "bad_trailer_kind",
-    "bad_trailer", "bad_flags", "bad_reserved", "bad_position", "bad_session",
-    "bad_markers", "oversized", "bad_msgpack", "too_deep", "bad_message_type",
-    "missing_field", "bad_field",
+    "short",
+    "long",
+    "bad_magic",
+    "bad_version",
+    "bad_kind",
+    "bad_trailer_kind",
+    "bad_trailer",
+    "bad_flags",
+    "bad_reserved",
+    "bad_position",
+    "bad_session",
+    "bad_markers",
+    "oversized",
+    "bad_msgpack",
+    "too_deep",
+    "bad_message_type",
+    "missing_field",
+    "bad_field",
 }
 ALL_TYPES = {
-    "subscribe", "unsubscribe", "hello", "ping", "pong", "status_request", "status", "stop",
+    "subscribe",
+    "unsubscribe",
+    "hello",
+    "ping",
+    "pong",
+    "status_request",
+    "status",
+    "stop",
 }
 
 
@@ -87,7 +110,10 @@ def test_check_mode_passes() -> None:
 def test_check_mode_cli() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "hrc.wire.vectors", "--check", str(VECTOR_DIR)],
-        capture_output=True, text=True, check=False, cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=REPO,
     )
     assert proc.returncode == 0, proc.stderr
 
@@ -135,8 +161,9 @@ def test_vectors_cover_the_edge_cases() -> None:
     assert any(v > 1e38 for v in floats)
     assert any(v == 0 and math.copysign(1, v) < 0 for v in floats)
     controls = [e for _, _, e in vs if e["valid"] and e["kind"] == "control"]
-    assert any(any(ord(c) > 0xFFFF for c in json.dumps(c["fields"], ensure_ascii=False))
-               for c in controls)
+    assert any(
+        any(ord(c) > 0xFFFF for c in json.dumps(c["fields"], ensure_ascii=False)) for c in controls
+    )
     # Each invalid vector fails for its own reason, so the files must not repeat bytes.
     datas = [d for _, d, _ in vs]
     assert len(set(datas)) == len(datas)
@@ -213,7 +240,7 @@ def test_vector_decodes_as_stated(name: str) -> None:
     assert body.hex() == expected["body"]
     assert data[-TRAILER_SIZE:].hex() == expected["trailer"]
     msg = decoded.message
-    assert msg.TYPE == expected["type"]
+    assert expected["type"] == msg.TYPE
     fields = {f.name: getattr(msg, f.name) for f in dataclasses.fields(msg)}
     assert set(fields) == set(expected["fields"])
     for key, value in fields.items():
@@ -282,9 +309,7 @@ def test_frame_round_trip(frame: FrameDatagram) -> None:
 # Short text keeps generated bodies under the 1024-byte limit most of the time.
 text = st.text(max_size=24)
 numbers = st.floats(allow_nan=False)
-scalars = st.one_of(
-    st.integers(-(2**63), 2**64 - 1), numbers, text, st.booleans()
-)
+scalars = st.one_of(st.integers(-(2**63), 2**64 - 1), numbers, text, st.booleans())
 messages = st.one_of(
     st.builds(Subscribe, lease_ms=u64, name=text),
     st.builds(Unsubscribe),
@@ -303,8 +328,11 @@ messages = st.one_of(
     st.builds(Ping, id=u64, t1_ns=u64),
     st.builds(Pong, id=u64, t1_ns=u64, t2_ns=u64, t3_ns=u64),
     st.builds(StatusRequest),
-    st.builds(Status, uptime_s=numbers,
-              counters=st.dictionaries(st.text(max_size=16), scalars, max_size=12)),
+    st.builds(
+        Status,
+        uptime_s=numbers,
+        counters=st.dictionaries(st.text(max_size=16), scalars, max_size=12),
+    ),
     st.builds(Stop, reason=text),
 )
 
@@ -317,10 +345,13 @@ def test_control_round_trip(session: int, seq: int, msg: Any) -> None:
         data = encode_control(dgram)
     except ValueError:
         # Only a body over the limit may be refused.
-        body = {"type": msg.TYPE, **{
-            f.name: list(v) if isinstance(v := getattr(msg, f.name), tuple) else v
-            for f in dataclasses.fields(msg)
-        }}
+        body = {
+            "type": msg.TYPE,
+            **{
+                f.name: list(v) if isinstance(v := getattr(msg, f.name), tuple) else v
+                for f in dataclasses.fields(msg)
+            },
+        }
         assert len(msgpack.packb(body, use_bin_type=True)) > CONTROL_MAX_BODY
         assume(False)
         return
@@ -330,8 +361,16 @@ def test_control_round_trip(session: int, seq: int, msg: Any) -> None:
 
 
 def test_encoders_refuse_out_of_range() -> None:
-    ok = FrameDatagram(session_id=1, seq=0, t_send_ns=0, t_glove_ns=0, t_mocap_ns=0,
-                       mocap_frame=0, glove_counter=0, pressures=(0,) * 5)
+    ok = FrameDatagram(
+        session_id=1,
+        seq=0,
+        t_send_ns=0,
+        t_glove_ns=0,
+        t_mocap_ns=0,
+        mocap_frame=0,
+        glove_counter=0,
+        pressures=(0,) * 5,
+    )
     for bad in (
         dataclasses.replace(ok, session_id=0),
         dataclasses.replace(ok, seq=2**32),
@@ -341,12 +380,12 @@ def test_encoders_refuse_out_of_range() -> None:
         dataclasses.replace(ok, positions=(1e39,) + (0.0,) * 14),
         dataclasses.replace(ok, flags=0x08),
     ):
-        with pytest.raises(ValueError):  # noqa: PT011
+        with pytest.raises(ValueError):
             encode_frame(bad)
     for msg in (Ping(id=2**64, t1_ns=0), Subscribe(lease_ms=0, name="x" * 2000)):
-        with pytest.raises(ValueError):  # noqa: PT011
+        with pytest.raises(ValueError):
             encode_control(ControlDatagram(1, 1, msg))
-    with pytest.raises(ValueError):  # noqa: PT011
+    with pytest.raises(ValueError):
         encode_control(ControlDatagram(2**32, 1, Stop()))
 
 
@@ -354,10 +393,9 @@ def test_encoders_refuse_out_of_range() -> None:
 
 
 def decode_only_decode_errors(data: bytes) -> None:
-    try:
+    """Decoding ``data`` either succeeds or raises DecodeError -- nothing else."""
+    with contextlib.suppress(DecodeError):
         decode_datagram(data)
-    except DecodeError:
-        pass
 
 
 @given(st.binary(max_size=1100))
@@ -423,8 +461,12 @@ def test_mutated_datagrams_raise_only_decode_error(
 
 msgpack_values = st.recursive(
     st.one_of(
-        st.none(), st.booleans(), st.integers(-(2**63), 2**64 - 1), st.floats(),
-        st.text(max_size=40), st.binary(max_size=40),
+        st.none(),
+        st.booleans(),
+        st.integers(-(2**63), 2**64 - 1),
+        st.floats(),
+        st.text(max_size=40),
+        st.binary(max_size=40),
     ),
     lambda children: st.one_of(
         st.lists(children, max_size=6),
@@ -432,11 +474,29 @@ msgpack_values = st.recursive(
     ),
     max_leaves=20,
 )
-field_names = st.sampled_from([
-    "type", "lease_ms", "name", "software", "markers", "units", "frame", "glove_profile",
-    "glove_rate_hz", "mocap_source", "mocap_rate_hz", "id", "t1_ns", "t2_ns", "t3_ns",
-    "uptime_s", "counters", "reason", "other",
-])
+field_names = st.sampled_from(
+    [
+        "type",
+        "lease_ms",
+        "name",
+        "software",
+        "markers",
+        "units",
+        "frame",
+        "glove_profile",
+        "glove_rate_hz",
+        "mocap_source",
+        "mocap_rate_hz",
+        "id",
+        "t1_ns",
+        "t2_ns",
+        "t3_ns",
+        "uptime_s",
+        "counters",
+        "reason",
+        "other",
+    ]
+)
 
 
 @given(
@@ -449,3 +509,40 @@ def test_hostile_msgpack_bodies_raise_only_decode_error(type_: Any, body: dict[s
     packed = msgpack.packb(body, use_bin_type=True)
     assume(len(packed) <= 0xFFFF)
     decode_only_decode_errors(vmod.control_raw(packed))
+
+
+# ---------------------------------------------------------- spec consistency
+
+
+def test_every_codec_reason_has_a_vector_and_is_specified() -> None:
+    sources = [REPO / "hrc" / "wire" / n for n in ("__init__.py", "frame.py", "control.py")]
+    raised = set()
+    for src in sources:
+        raised |= set(re.findall(r'DecodeError\(\s*"([a-z_]+)"', src.read_text()))
+        raised |= set(re.findall(r'DecodeError\(\s*"([a-z_]+)" if', src.read_text()))
+        raised |= set(re.findall(r'else "([a-z_]+)"', src.read_text()))
+    assert raised == ALL_REASONS
+    spec = (REPO / "protocol" / "SPEC.md").read_text(encoding="utf-8")
+    for reason in ALL_REASONS:
+        assert f"`{reason}`" in spec, reason
+
+
+def test_spec_frame_offsets_match_the_struct() -> None:
+    spec = (REPO / "protocol" / "SPEC.md").read_text(encoding="utf-8")
+    fmt = re.search(r'`"(<2sBBBBHIIQQQII5sB2x15f)"`', spec)
+    assert fmt is not None
+    assert struct.calcsize(fmt.group(1)) + TRAILER_SIZE == 124
+    offsets = {
+        "`session_id`": 8,
+        "`seq`": 12,
+        "`t_send_ns`": 16,
+        "`t_glove_ns`": 24,
+        "`t_mocap_ns`": 32,
+        "`mocap_frame`": 40,
+        "`glove_counter`": 44,
+        "`pressure[thumb]`": 48,
+        "`glove_missed`": 53,
+        "`pos[thumb].x`": 56,
+    }
+    for field, offset in offsets.items():
+        assert re.search(rf"^\| {offset}\s+\|[^\n]*\| {re.escape(field)}", spec, re.M), field

@@ -22,6 +22,7 @@ never guessed: zero false frames is the requirement, recall comes second.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import enum
 from dataclasses import dataclass
 from typing import Final
@@ -55,7 +56,7 @@ class FramerCounters:
     missed: int = 0
 
     def as_dict(self) -> dict[str, int]:
-        return {k: getattr(self, k) for k in self.__slots__}  # type: ignore[attr-defined]
+        return dataclasses.asdict(self)
 
 
 class GloveFramer:
@@ -87,6 +88,7 @@ class GloveFramer:
         self._bnd = bytearray()  # _SILENCE/_STALL on the first byte of a read after a gap
         self._base = 0  # absolute index of _buf[0]
         self._pos = 0  # absolute index of the next candidate start
+        self._emitted_end = 0  # absolute end of the last emitted frame
         self._read_ends: list[int] = []  # absolute end index of each buffered read
         self._read_times: list[float | None] = []
         self._last_t: float | None = None
@@ -106,7 +108,10 @@ class GloveFramer:
             boundary = 0
             if t is not None:
                 self._timed = True
-                if self._last_t is not None and t - self._last_t >= self.silence_s:
+                # The first read is taken as following silence: a stream is opened
+                # before the glove starts, or a capture starts; a wrong guess costs
+                # nothing, since silence alone never emits without more evidence.
+                if self._last_t is None or t - self._last_t >= self.silence_s:
                     # A small read after silence starts a burst; a big one is a host
                     # stall whose first byte may be anywhere. No burst spans either.
                     boundary = _SILENCE if len(data) <= BURST_SIZE else _STALL
@@ -153,26 +158,26 @@ class GloveFramer:
             if j != i and self._valid(j) and self._buf[j + 1 : j + MESSAGE_SIZE] != payload
         ]
 
-    def _chain_end(self, j: int) -> tuple[int, bool]:
-        """End of the run of bursts in phase with ``j`` (one corrupt burst is
-        bridged, two in a row end it), and whether the data ran out first."""
+    def _chain(self, j: int) -> tuple[int, bool]:
+        """How many bursts verify in phase with ``j`` (one corrupt burst is bridged,
+        two in a row end the run), and whether the data ran out first."""
         n = len(self._buf)
-        end = j + BURST_SIZE
+        count = 1
         k = j + BURST_SIZE
         misses = 0
         while k + BURST_SIZE <= n:
             if self._valid(k):
-                end = k + BURST_SIZE
+                count += 1
                 misses = 0
             else:
                 misses += 1
                 if misses > 1:
-                    return end, False
+                    return count, False
             k += BURST_SIZE
-        return end, True
+        return count, True
 
     def _resolve(self, i: int, lo: int, final: bool, *, need_chain: bool) -> _Verdict:
-        """Pick the phase whose run of bursts outlives every rival's by a burst.
+        """Pick the phase whose run of bursts outlasts every rival's.
 
         A wrong phase made valid by 255 payload dies when the payload changes;
         the true phase goes on. While rivals both go on, hold (up to a bound).
@@ -183,20 +188,20 @@ class GloveFramer:
         if not rivals and not need_chain:
             return _Verdict.EMIT
         forced = final or len(self._buf) - i >= self._hold_bytes
-        mine, alive = self._chain_end(i)
+        mine, alive = self._chain(i)
         if not rivals:
-            if mine >= i + 2 * BURST_SIZE:
+            if mine >= 2:
                 return _Verdict.EMIT
             return _Verdict.WAIT if alive and not forced else _Verdict.REJECT
         best = 0
         rival_alive = False
         for j in rivals:
-            end, a = self._chain_end(j)
-            best = max(best, end)
+            count, a = self._chain(j)
+            best = max(best, count)
             rival_alive = rival_alive or a
         if rival_alive and not alive and not forced:
-            return _Verdict.REJECT if mine < best else _Verdict.WAIT
-        if mine >= best + BURST_SIZE and (not rival_alive or forced):
+            return _Verdict.REJECT if mine <= best else _Verdict.WAIT
+        if mine > best and (not rival_alive or forced):
             return _Verdict.EMIT
         if (alive or rival_alive) and not forced:
             return _Verdict.WAIT
@@ -216,7 +221,8 @@ class GloveFramer:
         silence_before = self._timed and self._bnd[i] == _SILENCE
         if silence_before and anchored_lock:
             return _Verdict.EMIT
-        lo = self._pos - self._base
+        # Rivals may start in bytes already skipped, back to the last frame's end.
+        lo = max(self._emitted_end, a - BURST_SIZE + 1) - self._base
         if self._timed and (silence_before or anchored_lock):
             # The next silence ends a run of whole bursts when no byte was lost
             # or added since this (anchored) start: the run is then in phase.
@@ -232,8 +238,10 @@ class GloveFramer:
             # Timing is available but did not settle the phase (a host stall
             # merged reads): refuse rather than guess between verified phases.
             if len(self._buf) < i + (2 if anchored else 3) * BURST_SIZE:
-                # At the end of a capture the rivals cannot all be seen: refuse.
-                return _Verdict.REJECT if final else _Verdict.WAIT
+                if not final:
+                    return _Verdict.WAIT
+                if not anchored:
+                    return _Verdict.REJECT  # a chain cut by the end of input proves little
             if not anchored and (
                 len(self._buf) < i + 2 * BURST_SIZE or not self._valid(i + BURST_SIZE)
             ):
@@ -307,6 +315,7 @@ class GloveFramer:
         p = self._buf[i + 1 : i + MESSAGE_SIZE]
         frame = GloveFrame((p[0], p[1], p[2], p[3], p[4]), t, missed, resync, a)
         self._pos = a + BURST_SIZE
+        self._emitted_end = self._pos
         self._lock = self._pos
         if t is not None:
             self._last_frame_t = t
@@ -315,12 +324,14 @@ class GloveFramer:
         return frame
 
     def _compact(self) -> None:
-        drop = self._pos - self._base
+        # Keep the bytes a rival window starting before the scan position may need.
+        keep_from = max(self._emitted_end, self._pos - BURST_SIZE + 1)
+        drop = keep_from - self._base
         if drop <= 0:
             return
         del self._buf[:drop]
         del self._bnd[:drop]
-        self._base = self._pos
+        self._base = keep_from
         k = bisect.bisect_right(self._read_ends, self._base)
         if k:
             del self._read_ends[:k]

@@ -121,10 +121,11 @@ def simulate_link(
                 damaged.add(k)
             continue
         if rng.random() < faults.bit_flip:
-            b ^= 1 << rng.randrange(8)
+            faulty.append((ta, b ^ (1 << rng.randrange(8))))
             if k >= 0:
                 damaged.add(k)
-        faulty.append((ta, b))
+        else:
+            faulty.append((ta, b))
 
     reads = _host_reads(faulty, rng, faults, read_latency_s)
     messages = [

@@ -2,8 +2,9 @@
 
 A *false frame* is one whose pressures no message sent in the preceding
 ``horizon_s`` had (the sample captures' definition). *Recall* is the share of
-intact messages matched by an order-preserving alignment (against intact messages only) in which a frame may
-match a message sent at most ``horizon_s`` before it.
+intact messages matched by an order-preserving alignment of frames to intact
+messages in which a frame may match a message sent at most ``horizon_s``
+before it.
 """
 
 from __future__ import annotations

@@ -143,7 +143,7 @@ def encode_control(dgram: ControlDatagram, trailer: Trailer = CRC32) -> bytes:
     for f in dataclasses.fields(msg):
         body_map[f.name] = _to_wire(getattr(msg, f.name))
     try:
-        body = msgpack.packb(body_map, use_bin_type=True)
+        body: bytes = msgpack.packb(body_map, use_bin_type=True)
     except (OverflowError, TypeError, ValueError) as exc:
         raise ValueError(f"control field cannot be encoded: {exc}") from exc
     if len(body) > CONTROL_MAX_BODY:

@@ -179,7 +179,7 @@ def decode_frame(data: bytes | memoryview, trailer: Trailer = CRC32) -> FrameDat
     ) = _BODY.unpack_from(view)
     if flags & ~FRAME_FLAGS_MASK:
         raise DecodeError("bad_flags", f"reserved flag bits set: 0x{flags:02x}")
-    if view[_RESERVED] != b"\x00\x00":
+    if view[_RESERVED.start] or view[_RESERVED.start + 1]:
         raise DecodeError("bad_reserved", f"reserved bytes {bytes(view[_RESERVED]).hex()}")
     if not all(map(math.isfinite, positions)):
         raise DecodeError("bad_position", "non-finite fingertip coordinate")

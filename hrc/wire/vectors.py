@@ -191,9 +191,7 @@ def frame_json(frame: FrameDatagram, data: bytes, description: str) -> dict[str,
         "pressures": dict(zip(FINGERS, frame.pressures, strict=True)),
         "glove_missed": min(frame.glove_missed, 255),
         "positions": {
-            finger: {
-                axis: _json_float(positions[3 * i + a]) for a, axis in enumerate(AXES)
-            }
+            finger: {axis: _json_float(positions[3 * i + a]) for a, axis in enumerate(AXES)}
             for i, finger in enumerate(FINGERS)
         },
         "trailer": data[BODY_SIZE:].hex(),
@@ -229,9 +227,7 @@ def control_json(
         "session_id": dgram.session_id,
         "seq": dgram.seq,
         "type": msg.TYPE,
-        "fields": {
-            f.name: _field_json(getattr(msg, f.name)) for f in dataclasses.fields(msg)
-        },
+        "fields": {f.name: _field_json(getattr(msg, f.name)) for f in dataclasses.fields(msg)},
         "body": data[CONTROL_HEADER_SIZE : CONTROL_HEADER_SIZE + body_len].hex(),
         "trailer": data[-TRAILER_SIZE:].hex(),
     }
@@ -255,11 +251,21 @@ def _frame(**overrides: Any) -> FrameDatagram:
         "glove_counter": 8_700,
         "pressures": (10, 20, 30, 40, 50),
         "positions": (
-            12.5, -3.25, 100.0,
-            30.0, 15.5, 98.75,
-            50.0, 20.0, 97.5,
-            70.0, 18.0, 96.25,
-            88.0, 10.0, 95.0,
+            12.5,
+            -3.25,
+            100.0,
+            30.0,
+            15.5,
+            98.75,
+            50.0,
+            20.0,
+            97.5,
+            70.0,
+            18.0,
+            96.25,
+            88.0,
+            10.0,
+            95.0,
         ),
     }
     base.update(overrides)
@@ -271,30 +277,52 @@ def _valid_frames() -> list[tuple[str, str, FrameDatagram]]:
     return [
         (
             "frame_minimal",
-            "Smallest legal values: session 1, every counter, time and pressure 0, "
-            "positions 0, all markers seen, no flags.",
+            (
+                "Smallest legal values: session 1, every counter, time and pressure 0, "
+                "positions 0, all markers seen, no flags."
+            ),
             FrameDatagram(
-                session_id=1, seq=0, t_send_ns=0, t_glove_ns=0, t_mocap_ns=0,
-                mocap_frame=0, glove_counter=0, pressures=(0,) * N_FINGERS,
+                session_id=1,
+                seq=0,
+                t_send_ns=0,
+                t_glove_ns=0,
+                t_mocap_ns=0,
+                mocap_frame=0,
+                glove_counter=0,
+                pressures=(0,) * N_FINGERS,
             ),
         ),
         (
             "frame_typical",
-            "A realistic frame: all markers seen, moderate pressures, fingertips "
-            "above the table.",
+            (
+                "A realistic frame: all markers seen, moderate pressures, fingertips "
+                "above the table."
+            ),
             _frame(),
         ),
         (
             "frame_inexact_floats",
-            "Positions that float32 cannot hold exactly (0.1, 1/3, ...): the "
-            "expected values are the float32 roundings.",
+            (
+                "Positions that float32 cannot hold exactly (0.1, 1/3, ...): the "
+                "expected values are the float32 roundings."
+            ),
             _frame(
                 positions=(
-                    0.1, 0.2, 0.3,
-                    1 / 3, 2 / 3, -1 / 3,
-                    123.456, -654.321, 1e-3,
-                    3.14159265358979, 2.718281828459045, 1.4142135623730951,
-                    -0.7, 99.99, 1234.5678,
+                    0.1,
+                    0.2,
+                    0.3,
+                    1 / 3,
+                    2 / 3,
+                    -1 / 3,
+                    123.456,
+                    -654.321,
+                    1e-3,
+                    3.14159265358979,
+                    2.718281828459045,
+                    1.4142135623730951,
+                    -0.7,
+                    99.99,
+                    1234.5678,
                 ),
             ),
         ),
@@ -325,8 +353,10 @@ def _valid_frames() -> list[tuple[str, str, FrameDatagram]]:
         ),
         (
             "frame_flag_mocap_none",
-            "MOCAP_NONE (0x01): no mocap sample yet, so positions are zero, markers "
-            "lost, mocap time and frame 0.",
+            (
+                "MOCAP_NONE (0x01): no mocap sample yet, so positions are zero, markers "
+                "lost, mocap time and frame 0."
+            ),
             _frame(
                 flags=FrameFlags.MOCAP_NONE,
                 positions=(0.0,) * 15,
@@ -367,8 +397,10 @@ def _valid_frames() -> list[tuple[str, str, FrameDatagram]]:
         ),
         (
             "frame_max_integers",
-            "Every integer field at its maximum: session, seq, mocap frame and glove "
-            "counter 2^32-1, the three times 2^64-1, glove_missed 255.",
+            (
+                "Every integer field at its maximum: session, seq, mocap frame and glove "
+                "counter 2^32-1, the three times 2^64-1, glove_missed 255."
+            ),
             _frame(
                 session_id=U32_MAX,
                 seq=U32_MAX,
@@ -383,15 +415,27 @@ def _valid_frames() -> list[tuple[str, str, FrameDatagram]]:
         ),
         (
             "frame_extreme_floats",
-            "Finite float32 extremes: +-max, smallest normal, smallest subnormal, "
-            "negative zero, large negative and tiny values.",
+            (
+                "Finite float32 extremes: +-max, smallest normal, smallest subnormal, "
+                "negative zero, large negative and tiny values."
+            ),
             _frame(
                 positions=(
-                    F32_MAX, -F32_MAX, F32_MIN_NORMAL,
-                    F32_MIN_SUBNORMAL, -F32_MIN_SUBNORMAL, -0.0,
-                    -12345.678, -1e30, 1e30,
-                    -1e-30, 65504.0, -65504.0,
-                    16777216.0, -16777217.0, 1e-38,
+                    F32_MAX,
+                    -F32_MAX,
+                    F32_MIN_NORMAL,
+                    F32_MIN_SUBNORMAL,
+                    -F32_MIN_SUBNORMAL,
+                    -0.0,
+                    -12345.678,
+                    -1e30,
+                    1e30,
+                    -1e-30,
+                    65504.0,
+                    -65504.0,
+                    16777216.0,
+                    -16777217.0,
+                    1e-38,
                 ),
             ),
         ),
@@ -490,8 +534,9 @@ def _valid_controls() -> list[tuple[str, str, ControlDatagram]]:
             "control_pong",
             "Reply to control_ping: t2 receipt and t3 reply on the answering host's clock.",
             _ctrl(
-                Pong(id=17, t1_ns=1_000_000_123_456, t2_ns=5_000_000_200_000,
-                     t3_ns=5_000_000_210_000),
+                Pong(
+                    id=17, t1_ns=1_000_000_123_456, t2_ns=5_000_000_200_000, t3_ns=5_000_000_210_000
+                ),
                 seq=8,
             ),
         ),
@@ -579,8 +624,14 @@ def _noncanonical_controls() -> list[tuple[str, str, bytes, ControlDatagram]]:
 
     def add(name: str, description: str, body: bytes, msg: ControlMessage) -> None:
         dgram = _ctrl(msg)
-        out.append((name, description, control_raw(body, session_id=dgram.session_id,
-                                                   seq=dgram.seq), dgram))
+        out.append(
+            (
+                name,
+                description,
+                control_raw(body, session_id=dgram.session_id, seq=dgram.seq),
+                dgram,
+            )
+        )
 
     add(
         "control_subscribe_defaults",
@@ -603,8 +654,16 @@ def _noncanonical_controls() -> list[tuple[str, str, bytes, ControlDatagram]]:
     add(
         "control_unknown_keys",
         "Unknown keys are ignored, whatever their value (here nested to depth 4).",
-        _pack({"type": "ping", "id": 1, "t1_ns": 2, "future": {"a": [1, 2]},
-               "note": "ignored", "blob": b"\x00\xff"}),
+        _pack(
+            {
+                "type": "ping",
+                "id": 1,
+                "t1_ns": 2,
+                "future": {"a": [1, 2]},
+                "note": "ignored",
+                "blob": b"\x00\xff",
+            }
+        ),
         Ping(id=1, t1_ns=2),
     )
     # id as uint64 (0xcf), t1_ns as uint32 (0xce): any msgpack int width is legal.
@@ -679,43 +738,98 @@ def _invalid_frames(good: bytes) -> list[tuple[str, str, bytes, str]]:
         ("frame_bad_magic", 'Magic "HX" instead of "HR".', patched(0, b"HX"), "bad_magic"),
         ("frame_bad_magic_swapped", 'Magic "RH" (byte-swapped).', patched(0, b"RH"), "bad_magic"),
         ("frame_bad_version_0", "Version 0.", patched(_OFF_VERSION, b"\x00"), "bad_version"),
-        ("frame_bad_version_2", "Version 2 (a future version).", patched(_OFF_VERSION, b"\x02"),
-         "bad_version"),
+        (
+            "frame_bad_version_2",
+            "Version 2 (a future version).",
+            patched(_OFF_VERSION, b"\x02"),
+            "bad_version",
+        ),
         ("bad_kind_0", "Kind 0, otherwise a FRAME.", patched(_OFF_KIND, b"\x00"), "bad_kind"),
         ("bad_kind_3", "Kind 3, otherwise a FRAME.", patched(_OFF_KIND, b"\x03"), "bad_kind"),
         ("bad_kind_255", "Kind 255, otherwise a FRAME.", patched(_OFF_KIND, b"\xff"), "bad_kind"),
-        ("frame_trailer_kind_mac", "Trailer kind 1 (MAC) sent to a CRC-32 receiver.",
-         patched(_OFF_TRAILER_KIND, b"\x01"), "bad_trailer_kind"),
-        ("frame_trailer_kind_7", "Trailer kind 7 (undefined).",
-         patched(_OFF_TRAILER_KIND, b"\x07"), "bad_trailer_kind"),
+        (
+            "frame_trailer_kind_mac",
+            "Trailer kind 1 (MAC) sent to a CRC-32 receiver.",
+            patched(_OFF_TRAILER_KIND, b"\x01"),
+            "bad_trailer_kind",
+        ),
+        (
+            "frame_trailer_kind_7",
+            "Trailer kind 7 (undefined).",
+            patched(_OFF_TRAILER_KIND, b"\x07"),
+            "bad_trailer_kind",
+        ),
         ("frame_bad_crc", "CRC-32 with its lowest bit flipped.", bytes(crc_bad), "bad_trailer"),
-        ("frame_bad_trailer_padding", "Correct CRC-32 but the 4 padding bytes are not zero.",
-         bytes(pad_bad), "bad_trailer"),
-        ("frame_corrupt_body", "One pressure byte changed after sealing (CRC not updated).",
-         patched(48, b"\x63", seal=False), "bad_trailer"),
-        ("frame_zero_trailer", "A trailer of 8 zero bytes.", bytes(body) + bytes(8),
-         "bad_trailer"),
-        ("frame_reserved_flag_0x08", "Flag bit 3 (reserved) set.",
-         patched(_OFF_FLAGS, bytes([body[_OFF_FLAGS] | 0x08])), "bad_flags"),
-        ("frame_reserved_flag_0x80", "Flag bit 7 (reserved) set.",
-         patched(_OFF_FLAGS, bytes([body[_OFF_FLAGS] | 0x80])), "bad_flags"),
-        ("frame_reserved_bytes", "Reserved bytes 54..55 not zero.",
-         patched(_OFF_RESERVED, b"\x00\x01"), "bad_reserved"),
+        (
+            "frame_bad_trailer_padding",
+            "Correct CRC-32 but the 4 padding bytes are not zero.",
+            bytes(pad_bad),
+            "bad_trailer",
+        ),
+        (
+            "frame_corrupt_body",
+            "One pressure byte changed after sealing (CRC not updated).",
+            patched(48, b"\x63", seal=False),
+            "bad_trailer",
+        ),
+        ("frame_zero_trailer", "A trailer of 8 zero bytes.", bytes(body) + bytes(8), "bad_trailer"),
+        (
+            "frame_reserved_flag_0x08",
+            "Flag bit 3 (reserved) set.",
+            patched(_OFF_FLAGS, bytes([body[_OFF_FLAGS] | 0x08])),
+            "bad_flags",
+        ),
+        (
+            "frame_reserved_flag_0x80",
+            "Flag bit 7 (reserved) set.",
+            patched(_OFF_FLAGS, bytes([body[_OFF_FLAGS] | 0x80])),
+            "bad_flags",
+        ),
+        (
+            "frame_reserved_bytes",
+            "Reserved bytes 54..55 not zero.",
+            patched(_OFF_RESERVED, b"\x00\x01"),
+            "bad_reserved",
+        ),
         ("frame_nan_position", "Thumb x is a quiet NaN.", pos(0, math.nan), "bad_position"),
-        ("frame_nan_payload_position", "Ring z is a NaN with a payload (0x7fa00001).",
-         patched(_OFF_POSITIONS + 4 * 11, b"\x01\x00\xa0\x7f"), "bad_position"),
+        (
+            "frame_nan_payload_position",
+            "Ring z is a NaN with a payload (0x7fa00001).",
+            patched(_OFF_POSITIONS + 4 * 11, b"\x01\x00\xa0\x7f"),
+            "bad_position",
+        ),
         ("frame_inf_position", "Index y is +infinity.", pos(4, math.inf), "bad_position"),
         ("frame_neg_inf_position", "Pinky z is -infinity.", pos(14, -math.inf), "bad_position"),
-        ("frame_session_zero", "Session id 0 (reserved).", patched(_OFF_SESSION, bytes(4)),
-         "bad_session"),
-        ("frame_marker_state_3_thumb", "Thumb marker state 3 (undefined).",
-         patched(_OFF_MARKERS, struct.pack("<H", (markers & ~0x3) | 0x3)), "bad_markers"),
-        ("frame_marker_state_3_pinky", "Pinky marker state 3 (undefined).",
-         patched(_OFF_MARKERS, struct.pack("<H", (markers & ~0x300) | 0x300)), "bad_markers"),
-        ("frame_marker_reserved_bits", "Marker word bit 10 (reserved) set.",
-         patched(_OFF_MARKERS, struct.pack("<H", markers | 0x400)), "bad_markers"),
-        ("frame_marker_word_ffff", "Marker word 0xffff.",
-         patched(_OFF_MARKERS, b"\xff\xff"), "bad_markers"),
+        (
+            "frame_session_zero",
+            "Session id 0 (reserved).",
+            patched(_OFF_SESSION, bytes(4)),
+            "bad_session",
+        ),
+        (
+            "frame_marker_state_3_thumb",
+            "Thumb marker state 3 (undefined).",
+            patched(_OFF_MARKERS, struct.pack("<H", (markers & ~0x3) | 0x3)),
+            "bad_markers",
+        ),
+        (
+            "frame_marker_state_3_pinky",
+            "Pinky marker state 3 (undefined).",
+            patched(_OFF_MARKERS, struct.pack("<H", (markers & ~0x300) | 0x300)),
+            "bad_markers",
+        ),
+        (
+            "frame_marker_reserved_bits",
+            "Marker word bit 10 (reserved) set.",
+            patched(_OFF_MARKERS, struct.pack("<H", markers | 0x400)),
+            "bad_markers",
+        ),
+        (
+            "frame_marker_word_ffff",
+            "Marker word 0xffff.",
+            patched(_OFF_MARKERS, b"\xff\xff"),
+            "bad_markers",
+        ),
     ]
 
 
@@ -741,101 +855,265 @@ def _invalid_controls() -> list[tuple[str, str, bytes, str]]:
     oversized = _body_of_size(CONTROL_MAX_BODY + 1, {"type": "stop"})
     return [
         ("control_short", "A CONTROL of 23 bytes (the minimum is 24).", good[:23], "short"),
-        ("control_header_only", "A 16-byte CONTROL header with no trailer.",
-         good[:CONTROL_HEADER_SIZE], "short"),
-        ("control_truncated", "The last byte is missing: shorter than the header says.",
-         good[:-1], "short"),
-        ("control_body_len_too_big", "body_len is one more than the body present.",
-         control_raw(ping, body_len=len(ping) + 1), "short"),
-        ("control_body_len_too_small", "body_len is one less than the body present.",
-         control_raw(ping, body_len=len(ping) - 1), "long"),
+        (
+            "control_header_only",
+            "A 16-byte CONTROL header with no trailer.",
+            good[:CONTROL_HEADER_SIZE],
+            "short",
+        ),
+        (
+            "control_truncated",
+            "The last byte is missing: shorter than the header says.",
+            good[:-1],
+            "short",
+        ),
+        (
+            "control_body_len_too_big",
+            "body_len is one more than the body present.",
+            control_raw(ping, body_len=len(ping) + 1),
+            "short",
+        ),
+        (
+            "control_body_len_too_small",
+            "body_len is one less than the body present.",
+            control_raw(ping, body_len=len(ping) - 1),
+            "long",
+        ),
         ("control_extra_byte", "One byte appended after the trailer.", good + b"\x00", "long"),
         ("control_bad_magic", 'Magic "hr" (lower case).', patched_head(0, b"hr"), "bad_magic"),
         ("control_bad_version", "Version 2.", patched_head(_OFF_VERSION, b"\x02"), "bad_version"),
-        ("control_trailer_kind_mac", "Trailer kind 1 (MAC) sent to a CRC-32 receiver.",
-         patched_head(_OFF_TRAILER_KIND, b"\x01"), "bad_trailer_kind"),
-        ("control_bad_flags", "CONTROL flags must be 0; here 0x01.",
-         patched_head(_OFF_FLAGS, b"\x01"), "bad_flags"),
-        ("control_bad_flags_0x80", "CONTROL flags 0x80.",
-         patched_head(_OFF_FLAGS, b"\x80"), "bad_flags"),
-        ("control_oversized", f"body_len {CONTROL_MAX_BODY + 1} (limit {CONTROL_MAX_BODY}), "
-         "the body present and sealed.", control_raw(oversized), "oversized"),
-        ("control_oversized_ffff", "body_len 65535 with no body present.",
-         control_raw(b"", body_len=0xFFFF), "oversized"),
-        ("control_bad_crc", "CRC-32 with bit 7 of its first byte flipped.", bytes(crc_bad),
-         "bad_trailer"),
-        ("control_bad_trailer_padding", "Correct CRC-32, padding byte 0xff.", bytes(pad_bad),
-         "bad_trailer"),
-        ("control_corrupt_body", "A body byte changed after sealing.",
-         good[:CONTROL_HEADER_SIZE + 2] + b"X" + good[CONTROL_HEADER_SIZE + 3 :], "bad_trailer"),
-        ("control_empty_body", "body_len 0: no msgpack object at all.", control_raw(b""),
-         "bad_msgpack"),
-        ("control_truncated_msgpack", "A map announcing 3 pairs whose last value is cut off.",
-         control_raw(b"\x83" + ping[1:-9]), "bad_msgpack"),
-        ("control_reserved_byte_0xc1", "The never-used msgpack byte 0xc1.",
-         control_raw(b"\xc1"), "bad_msgpack"),
-        ("control_trailing_bytes", "A complete map followed by one more byte.",
-         control_raw(ping + b"\xc0"), "bad_msgpack"),
-        ("control_body_not_map", "The body is an array, not a map.",
-         control_raw(_pack(["ping", 1, 2])), "bad_msgpack"),
-        ("control_body_scalar", "The body is the integer 1.", control_raw(b"\x01"),
-         "bad_msgpack"),
-        ("control_invalid_utf8", "A str whose bytes are not UTF-8.",
-         control_raw(b"\x82\xa4type\xa4stop\xa6reason\xa2\xc3\x28"), "bad_msgpack"),
-        ("control_str_257", "A str of 257 bytes (limit 256).",
-         body({"type": "stop", "reason": "r" * 257}), "bad_msgpack"),
-        ("control_bin_257", "A bin of 257 bytes (limit 256) under an unknown key.",
-         body({"type": "stop", "blob": b"\x00" * 257}), "bad_msgpack"),
-        ("control_array_65", "An array of 65 entries (limit 64).",
-         body({"type": "hello", "software": "s", "markers": ["m"] * 65}), "bad_msgpack"),
-        ("control_map_65", "A map of 65 pairs (limit 64).",
-         body({"type": "stop", **{f"k{i}": 0 for i in range(64)}}), "bad_msgpack"),
-        ("control_ext", "A msgpack ext value (fixext1); ext types are not allowed.",
-         control_raw(b"\x82\xa4type\xa4stop\xa1x\xd4\x01\x00"), "bad_msgpack"),
-        ("control_timestamp_ext", "A msgpack timestamp (ext -1); ext types are not allowed.",
-         control_raw(b"\x82\xa4type\xa4stop\xa1t\xd6\xff\x00\x00\x00\x01"), "bad_msgpack"),
-        ("control_int_key", "A map key that is an integer (keys must be str).",
-         control_raw(b"\x82\xa4type\xa4stop\x01\x02"), "bad_msgpack"),
-        ("control_too_deep", "Nesting depth 5: map/map/map/map/scalar.", body(deep),
-         "too_deep"),
-        ("control_too_deep_empty", "Nesting depth 5 reached by an empty array.",
-         body(deep_empty), "too_deep"),
-        ("control_unknown_type", 'Unknown message type "reboot".',
-         body({"type": "reboot"}), "bad_message_type"),
-        ("control_type_case", 'Message types are case-sensitive: "PING".',
-         body({"type": "PING", "id": 1, "t1_ns": 2}), "bad_message_type"),
-        ("control_missing_type", 'No "type" key.', body({"id": 1, "t1_ns": 2}),
-         "bad_message_type"),
-        ("control_type_not_str", '"type" is an integer.', body({"type": 1}),
-         "bad_message_type"),
-        ("control_type_bin", '"type" is a bin, not a str.', body({"type": b"ping"}),
-         "bad_message_type"),
-        ("control_missing_field", "Ping without its required t1_ns.",
-         body({"type": "ping", "id": 1}), "missing_field"),
-        ("control_subscribe_missing_lease", "Subscribe without lease_ms.",
-         body({"type": "subscribe", "name": "r"}), "missing_field"),
-        ("control_hello_missing_markers", "Hello without markers.",
-         body({"type": "hello", "software": "hrc"}), "missing_field"),
-        ("control_wrong_field_type", "Ping id is a str.",
-         body({"type": "ping", "id": "17", "t1_ns": 2}), "bad_field"),
-        ("control_negative_int", "Subscribe lease_ms is -1 (must be unsigned).",
-         body({"type": "subscribe", "lease_ms": -1}), "bad_field"),
-        ("control_bool_for_int", "Ping id is true (bool is not an integer).",
-         body({"type": "ping", "id": True, "t1_ns": 2}), "bad_field"),
-        ("control_float_for_int", "Ping t1_ns is 2.0 (a float is not an integer).",
-         body({"type": "ping", "id": 1, "t1_ns": 2.0}), "bad_field"),
-        ("control_nil_for_str", "Stop reason is nil.", body({"type": "stop", "reason": None}),
-         "bad_field"),
-        ("control_str_for_number", "Status uptime_s is a str.",
-         body({"type": "status", "uptime_s": "1"}), "bad_field"),
-        ("control_markers_not_str", "Hello markers holds an integer.",
-         body({"type": "hello", "software": "s", "markers": ["a", 2]}), "bad_field"),
-        ("control_markers_not_array", "Hello markers is a str.",
-         body({"type": "hello", "software": "s", "markers": "thumb"}), "bad_field"),
-        ("control_counters_nested", "A status counter whose value is an array.",
-         body({"type": "status", "uptime_s": 1.0, "counters": {"a": [1]}}), "bad_field"),
-        ("control_counters_not_map", "Status counters is an array.",
-         body({"type": "status", "uptime_s": 1.0, "counters": [1, 2]}), "bad_field"),
+        (
+            "control_trailer_kind_mac",
+            "Trailer kind 1 (MAC) sent to a CRC-32 receiver.",
+            patched_head(_OFF_TRAILER_KIND, b"\x01"),
+            "bad_trailer_kind",
+        ),
+        (
+            "control_bad_flags",
+            "CONTROL flags must be 0; here 0x01.",
+            patched_head(_OFF_FLAGS, b"\x01"),
+            "bad_flags",
+        ),
+        (
+            "control_bad_flags_0x80",
+            "CONTROL flags 0x80.",
+            patched_head(_OFF_FLAGS, b"\x80"),
+            "bad_flags",
+        ),
+        (
+            "control_oversized",
+            f"body_len {CONTROL_MAX_BODY + 1} (limit {CONTROL_MAX_BODY}), body present, sealed.",
+            control_raw(oversized),
+            "oversized",
+        ),
+        (
+            "control_oversized_ffff",
+            "body_len 65535 with no body present.",
+            control_raw(b"", body_len=0xFFFF),
+            "oversized",
+        ),
+        (
+            "control_bad_crc",
+            "CRC-32 with bit 7 of its first byte flipped.",
+            bytes(crc_bad),
+            "bad_trailer",
+        ),
+        (
+            "control_bad_trailer_padding",
+            "Correct CRC-32, padding byte 0xff.",
+            bytes(pad_bad),
+            "bad_trailer",
+        ),
+        (
+            "control_corrupt_body",
+            "A body byte changed after sealing.",
+            good[: CONTROL_HEADER_SIZE + 2] + b"X" + good[CONTROL_HEADER_SIZE + 3 :],
+            "bad_trailer",
+        ),
+        (
+            "control_empty_body",
+            "body_len 0: no msgpack object at all.",
+            control_raw(b""),
+            "bad_msgpack",
+        ),
+        (
+            "control_truncated_msgpack",
+            "A map announcing 3 pairs whose last value is cut off.",
+            control_raw(b"\x83" + ping[1:-9]),
+            "bad_msgpack",
+        ),
+        (
+            "control_reserved_byte_0xc1",
+            "The never-used msgpack byte 0xc1.",
+            control_raw(b"\xc1"),
+            "bad_msgpack",
+        ),
+        (
+            "control_trailing_bytes",
+            "A complete map followed by one more byte.",
+            control_raw(ping + b"\xc0"),
+            "bad_msgpack",
+        ),
+        (
+            "control_body_not_map",
+            "The body is an array, not a map.",
+            control_raw(_pack(["ping", 1, 2])),
+            "bad_msgpack",
+        ),
+        ("control_body_scalar", "The body is the integer 1.", control_raw(b"\x01"), "bad_msgpack"),
+        (
+            "control_invalid_utf8",
+            "A str whose bytes are not UTF-8.",
+            control_raw(b"\x82\xa4type\xa4stop\xa6reason\xa2\xc3\x28"),
+            "bad_msgpack",
+        ),
+        (
+            "control_str_257",
+            "A str of 257 bytes (limit 256).",
+            body({"type": "stop", "reason": "r" * 257}),
+            "bad_msgpack",
+        ),
+        (
+            "control_bin_257",
+            "A bin of 257 bytes (limit 256) under an unknown key.",
+            body({"type": "stop", "blob": b"\x00" * 257}),
+            "bad_msgpack",
+        ),
+        (
+            "control_array_65",
+            "An array of 65 entries (limit 64).",
+            body({"type": "hello", "software": "s", "markers": ["m"] * 65}),
+            "bad_msgpack",
+        ),
+        (
+            "control_map_65",
+            "A map of 65 pairs (limit 64).",
+            body({"type": "stop", **{f"k{i}": 0 for i in range(64)}}),
+            "bad_msgpack",
+        ),
+        (
+            "control_ext",
+            "A msgpack ext value (fixext1); ext types are not allowed.",
+            control_raw(b"\x82\xa4type\xa4stop\xa1x\xd4\x01\x00"),
+            "bad_msgpack",
+        ),
+        (
+            "control_timestamp_ext",
+            "A msgpack timestamp (ext -1); ext types are not allowed.",
+            control_raw(b"\x82\xa4type\xa4stop\xa1t\xd6\xff\x00\x00\x00\x01"),
+            "bad_msgpack",
+        ),
+        (
+            "control_int_key",
+            "A map key that is an integer (keys must be str).",
+            control_raw(b"\x82\xa4type\xa4stop\x01\x02"),
+            "bad_msgpack",
+        ),
+        ("control_too_deep", "Nesting depth 5: map/map/map/map/scalar.", body(deep), "too_deep"),
+        (
+            "control_too_deep_empty",
+            "Nesting depth 5 reached by an empty array.",
+            body(deep_empty),
+            "too_deep",
+        ),
+        (
+            "control_unknown_type",
+            'Unknown message type "reboot".',
+            body({"type": "reboot"}),
+            "bad_message_type",
+        ),
+        (
+            "control_type_case",
+            'Message types are case-sensitive: "PING".',
+            body({"type": "PING", "id": 1, "t1_ns": 2}),
+            "bad_message_type",
+        ),
+        ("control_missing_type", 'No "type" key.', body({"id": 1, "t1_ns": 2}), "bad_message_type"),
+        ("control_type_not_str", '"type" is an integer.', body({"type": 1}), "bad_message_type"),
+        (
+            "control_type_bin",
+            '"type" is a bin, not a str.',
+            body({"type": b"ping"}),
+            "bad_message_type",
+        ),
+        (
+            "control_missing_field",
+            "Ping without its required t1_ns.",
+            body({"type": "ping", "id": 1}),
+            "missing_field",
+        ),
+        (
+            "control_subscribe_missing_lease",
+            "Subscribe without lease_ms.",
+            body({"type": "subscribe", "name": "r"}),
+            "missing_field",
+        ),
+        (
+            "control_hello_missing_markers",
+            "Hello without markers.",
+            body({"type": "hello", "software": "hrc"}),
+            "missing_field",
+        ),
+        (
+            "control_wrong_field_type",
+            "Ping id is a str.",
+            body({"type": "ping", "id": "17", "t1_ns": 2}),
+            "bad_field",
+        ),
+        (
+            "control_negative_int",
+            "Subscribe lease_ms is -1 (must be unsigned).",
+            body({"type": "subscribe", "lease_ms": -1}),
+            "bad_field",
+        ),
+        (
+            "control_bool_for_int",
+            "Ping id is true (bool is not an integer).",
+            body({"type": "ping", "id": True, "t1_ns": 2}),
+            "bad_field",
+        ),
+        (
+            "control_float_for_int",
+            "Ping t1_ns is 2.0 (a float is not an integer).",
+            body({"type": "ping", "id": 1, "t1_ns": 2.0}),
+            "bad_field",
+        ),
+        (
+            "control_nil_for_str",
+            "Stop reason is nil.",
+            body({"type": "stop", "reason": None}),
+            "bad_field",
+        ),
+        (
+            "control_str_for_number",
+            "Status uptime_s is a str.",
+            body({"type": "status", "uptime_s": "1"}),
+            "bad_field",
+        ),
+        (
+            "control_markers_not_str",
+            "Hello markers holds an integer.",
+            body({"type": "hello", "software": "s", "markers": ["a", 2]}),
+            "bad_field",
+        ),
+        (
+            "control_markers_not_array",
+            "Hello markers is a str.",
+            body({"type": "hello", "software": "s", "markers": "thumb"}),
+            "bad_field",
+        ),
+        (
+            "control_counters_nested",
+            "A status counter whose value is an array.",
+            body({"type": "status", "uptime_s": 1.0, "counters": {"a": [1]}}),
+            "bad_field",
+        ),
+        (
+            "control_counters_not_map",
+            "Status counters is an array.",
+            body({"type": "status", "uptime_s": 1.0, "counters": [1, 2]}),
+            "bad_field",
+        ),
     ]
 
 
@@ -885,11 +1163,12 @@ Every vector is a pair of files:
 A conforming implementation should, for every pair: decode `NAME.bin`; if the
 JSON says `"valid": true` the decode must succeed and give every value listed,
 otherwise it must fail with the DecodeError reason in `"reason"` (SPEC.md
-section 7). Each invalid vector has exactly **one** defect, and every check
-before that defect passes (in particular the trailer is correct unless the
-trailer is the defect), so the reason does not depend on check order beyond
-what the spec mandates. An encoder should reproduce `NAME.bin` byte for byte
-from the decoded values when `"canonical": true`.
+section 7). Each invalid vector has one defect and every check before it
+passes (in particular the trailer is correct unless the trailer is the
+defect); the one exception, `control_oversized_ffff`, also lacks the body it
+announces and is `oversized` because SPEC.md section 7 checks `body_len`
+before the length. An encoder should reproduce `NAME.bin` byte for byte from
+the decoded values when `"canonical": true`.
 
 ## JSON fields
 
@@ -917,7 +1196,7 @@ FRAME only:
 |---|---|
 | `flag_names` | the set flag bits by name (`MOCAP_NONE`, `MOCAP_STALE`, `GLOVE_RESYNC`) |
 | `marker_word` | the u16 marker-state word as an integer |
-| `marker_states` | per finger (`thumb`, `index`, `middle`, `ring`, `pinky`): `seen`, `extrapolated` or `lost` |
+| `marker_states` | per finger: `seen`, `extrapolated` or `lost` |
 | `t_send_ns`, `t_glove_ns`, `t_mocap_ns` | u64 times, ns |
 | `mocap_frame`, `glove_counter` | u32 counters |
 | `pressures` | per finger, u8 |
@@ -930,8 +1209,12 @@ CONTROL only:
 |---|---|
 | `body_len` | header u16 body length |
 | `type` | the message type (the body's `"type"` value) |
-| `fields` | every field of that message type (SPEC.md section 5), defaults filled in for absent optional fields; unknown body keys are not listed |
+| `fields` | every field of the message type, defaults filled in (see below) |
 | `body` | the msgpack body, lower-case hex |
+
+`fields` lists every field of the message type (SPEC.md section 5) with the
+value a decoder yields: absent optional fields take their defaults, unknown
+body keys are not listed, `markers` is an array of str and `counters` a map.
 
 ## Numbers
 
@@ -1024,10 +1307,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="python -m hrc.wire.vectors", description="Golden vectors for wire protocol v1."
     )
     mode = parser.add_mutually_exclusive_group(required=True)
-    mode.add_argument("--write", metavar="DIR", nargs="?", const=str(DEFAULT_DIR),
-                      help=f"(re)generate the files in DIR (default {DEFAULT_DIR})")
-    mode.add_argument("--check", metavar="DIR", nargs="?", const=str(DEFAULT_DIR),
-                      help="verify the files in DIR equal the generator's output")
+    mode.add_argument(
+        "--write",
+        metavar="DIR",
+        nargs="?",
+        const=str(DEFAULT_DIR),
+        help=f"(re)generate the files in DIR (default {DEFAULT_DIR})",
+    )
+    mode.add_argument(
+        "--check",
+        metavar="DIR",
+        nargs="?",
+        const=str(DEFAULT_DIR),
+        help="verify the files in DIR equal the generator's output",
+    )
     mode.add_argument("--list", action="store_true", help="print the vector names and reasons")
     args = parser.parse_args(argv)
     if args.list:

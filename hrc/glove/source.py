@@ -1,0 +1,126 @@
+"""Where glove frames come from: one interface over serial, BLE and replay.
+
+In the spirit of python-can's ``Bus`` and bleak's client: a ``GloveSource`` is
+made from a config, ``await source.run()`` delivers ``GloveFrame``s to the
+``on_frame`` callback (on the event loop's thread) until ``stop()`` is called
+or, for a replay, the capture ends, and ``counters`` says what happened.
+
+``ReplayGloveSource`` feeds a recorded capture through the same ``GloveFramer``
+code path the live links use, at recorded timing (``hrc.capture.areplay``) or
+as fast as possible, so a session can be decoded again exactly as it was live.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Final
+
+from hrc.capture import LINKTYPE_USER0, areplay, open_capture
+from hrc.glove.config import BleLinkConfig, GloveSourceConfig, ReplayConfig, SerialLinkConfig
+from hrc.glove.framer import GloveFramer
+from hrc.glove.message import GloveFrame
+
+FrameCallback = Callable[[GloveFrame], None]
+
+# Records between yields to the loop when replaying as fast as possible.
+_YIELD_EVERY: Final = 256
+
+
+async def sleep_unless_set(event: asyncio.Event, seconds: float) -> bool:
+    """Sleep ``seconds`` or until ``event`` is set; True if it was set."""
+    try:
+        await asyncio.wait_for(event.wait(), seconds)
+    except TimeoutError:
+        return False
+    return True
+
+
+class GloveSource(ABC):
+    """A running supply of glove frames (module docstring)."""
+
+    @abstractmethod
+    async def run(self) -> None:
+        """Deliver frames to the callback until ``stop()`` (or the end of the input)."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Ask ``run()`` to return soon; call from the loop's thread."""
+
+    @property
+    @abstractmethod
+    def counters(self) -> dict[str, int]:
+        """A snapshot of the source's counters (names are stable, for logs and metrics)."""
+
+
+class ReplayGloveSource(GloveSource):
+    """A glove capture's link-type-147 records, framed as a live link frames its reads.
+
+    Frame times are the records' timestamps in seconds (the capture's clock).
+    """
+
+    def __init__(
+        self,
+        capture_path: str | os.PathLike[str],
+        on_frame: FrameCallback,
+        *,
+        realtime: bool = True,
+        speed: float = 1.0,
+    ) -> None:
+        self.capture_path = capture_path
+        self.realtime = realtime
+        self.speed = speed
+        self._on_frame = on_frame
+        self._framer = GloveFramer()
+        self._stopping = asyncio.Event()
+        self._c = {"records": 0, "skipped_records": 0, "bytes": 0}
+
+    @classmethod
+    def from_config(cls, config: ReplayConfig, on_frame: FrameCallback) -> ReplayGloveSource:
+        return cls(config.capture_path, on_frame, realtime=config.realtime, speed=config.speed)
+
+    async def run(self) -> None:
+        framer = self._framer
+        with open_capture(self.capture_path) as reader:
+            async for record in areplay(reader, realtime=self.realtime, speed=self.speed):
+                if self._stopping.is_set():
+                    return
+                c = self._c
+                if record.linktype != LINKTYPE_USER0:
+                    c["skipped_records"] += 1
+                    continue
+                c["records"] += 1
+                c["bytes"] += len(record.data)
+                self._deliver(framer.feed(record.data, record.t_ns / 1e9))
+                if not self.realtime and c["records"] % _YIELD_EVERY == 0:
+                    await asyncio.sleep(0)  # stay responsive at full speed
+        self._deliver(framer.flush())
+
+    def _deliver(self, frames: list[GloveFrame]) -> None:
+        for frame in frames:
+            self._on_frame(frame)
+
+    def stop(self) -> None:
+        self._stopping.set()
+
+    @property
+    def counters(self) -> dict[str, int]:
+        return {**self._c, **self._framer.counters.as_dict()}
+
+
+def open_glove_source(config: GloveSourceConfig, on_frame: FrameCallback) -> GloveSource:
+    """The source ``config.kind`` names: ``"serial"``, ``"ble"`` or ``"replay"``."""
+    # Imported here: those modules import GloveSource from this one.
+    from hrc.glove.ble_link import BleGloveLink  # noqa: PLC0415
+    from hrc.glove.serial_link import SerialGloveLink  # noqa: PLC0415
+
+    match config:
+        case SerialLinkConfig():
+            return SerialGloveLink(config, on_frame)
+        case BleLinkConfig():
+            return BleGloveLink(config, on_frame)
+        case ReplayConfig():
+            return ReplayGloveSource.from_config(config, on_frame)
+    raise ValueError(f"unknown glove source kind {getattr(config, 'kind', config)!r}")

@@ -1,0 +1,51 @@
+"""Shared fixtures: where the shared sample data lives, and the CI skip policy."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from hypothesis import settings
+
+IN_CI = os.environ.get("CI", "").lower() == "true"
+
+
+def shared_dir() -> Path | None:
+    env = os.environ.get("HRC_SHARED")
+    candidates = [Path(env)] if env else []
+    candidates.append(Path(__file__).resolve().parents[2] / "shared")
+    for c in candidates:
+        if (c / "samples").is_dir():
+            return c
+    return None
+
+
+def require_tool(name: str) -> str:
+    """Path of an external tool; skip without it, but fail under CI=true."""
+    path = shutil.which(name)
+    if path is None:
+        msg = f"{name} is not installed (install it to run this test)"
+        if IN_CI:
+            pytest.fail(f"CI=true: {msg}")
+        pytest.skip(msg)
+    return path
+
+
+@pytest.fixture
+def samples_dir() -> Path:
+    d = shared_dir()
+    if d is None:
+        msg = "shared/samples not found (set HRC_SHARED to the folder holding samples/)"
+        if IN_CI:
+            pytest.fail(f"CI=true: {msg}")
+        pytest.skip(msg)
+    return d / "samples"
+
+
+# Hypothesis: a quick default for every test run; HYPOTHESIS_PROFILE=thorough for
+# a long search (a benchmark-style run, not part of the test command).
+settings.register_profile("default", max_examples=150, deadline=None)
+settings.register_profile("thorough", max_examples=5000, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
