@@ -260,7 +260,12 @@ def test_property_never_a_frame_that_was_not_sent(data: st.DataObject, msgs: lis
     reads[0] = (t0, d0[start:])
     for fr in feed_all(reads):
         assert fr.time is not None
-        assert fr.pressures in _sent_within(fr.time, sent, msgs), (fr, plans, start)
+        if fr.pressures not in _sent_within(fr.time, sent, msgs):
+            for k, pl in enumerate(plans):
+                if pl.lost or pl.flips or pl.splits or pl.garbage_after or pl.stall_after_s:
+                    print("PLAN", k, pl)
+            print("MSGS", msgs, "START", start)
+        assert fr.pressures in _sent_within(fr.time, sent, msgs), fr
 
 
 @settings()

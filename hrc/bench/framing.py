@@ -17,12 +17,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from hrc.bench.stats import summary
 from hrc.glove.framer import GloveFramer
 from hrc.glove.link_model import LinkFaults, SentMessage, simulate_link
 from hrc.glove.message import GloveFrame, Pressures
 from hrc.glove.rfind_baseline import RfindBaseline
 from hrc.glove.scoring import score_frames
-from hrc.bench.stats import summary
 
 Reads = Sequence[tuple[float, bytes]]
 
@@ -157,8 +157,9 @@ def format_table(rows: Sequence[Row]) -> str:
     for r in rows:
         lat = r.latency_ms
         lines.append(
-            f"{r.dataset[:34]:34} {r.decoder:18} {r.mb_per_s:7.2f} {r.frames:7d} {r.false_frames:6d} "
-            f"{r.duplicates:5d} {r.recall:7.2%} {lat['p50']:8.2f} {lat['p99']:7.2f} {lat['max']:7.2f}"
+            f"{r.dataset[:34]:34} {r.decoder:18} {r.mb_per_s:7.2f} {r.frames:7d} "
+            f"{r.false_frames:6d} {r.duplicates:5d} {r.recall:7.2%} "
+            f"{lat['p50']:8.2f} {lat['p99']:7.2f} {lat['max']:7.2f}"
         )
     by = {(r.dataset, r.decoder): r for r in rows}
     for ds in dict.fromkeys(r.dataset for r in rows):
@@ -173,4 +174,6 @@ def format_table(rows: Sequence[Row]) -> str:
 
 
 def to_json(rows: Sequence[Row], **meta: Any) -> str:
-    return json.dumps({"benchmark": "glove-framing", **meta, "rows": [asdict(r) for r in rows]}, indent=2)
+    return json.dumps(
+        {"benchmark": "glove-framing", **meta, "rows": [asdict(r) for r in rows]}, indent=2
+    )

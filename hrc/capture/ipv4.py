@@ -30,7 +30,7 @@ class UdpPacket:
 def _checksum(data: bytes) -> int:
     if len(data) % 2:
         data += b"\x00"
-    total = sum(struct.unpack(f"!{len(data) // 2}H", data))
+    total: int = sum(struct.unpack(f"!{len(data) // 2}H", data))
     while total >> 16:
         total = (total & 0xFFFF) + (total >> 16)
     return ~total & 0xFFFF
@@ -72,5 +72,9 @@ def parse_udp(packet: bytes) -> UdpPacket:
         raise CaptureError("bad_udp", "inconsistent UDP length")
     payload = packet[ihl + _UDP.size : ihl + ulen]
     return UdpPacket(
-        str(ipaddress.IPv4Address(src)), sport, str(ipaddress.IPv4Address(dst)), dport, bytes(payload)
+        str(ipaddress.IPv4Address(src)),
+        sport,
+        str(ipaddress.IPv4Address(dst)),
+        dport,
+        bytes(payload),
     )

@@ -236,7 +236,11 @@ class GloveEmulator:
             daemon=True,
         )
         self._thread.start()
-        ready.result(timeout=10)
+        try:
+            ready.result(timeout=10)
+        except BaseException:
+            self._thread.join(timeout=10)
+            raise
         return self
 
     def __exit__(
@@ -255,9 +259,9 @@ class GloveEmulator:
         self._thread_stop = asyncio.Event()
         try:
             await self.start()
-        except BaseException as e:
+        except BaseException as e:  # noqa: BLE001 - re-raised by __enter__
             ready.set_exception(e)
-            raise
+            return
         ready.set_result(None)
         try:
             await self._thread_stop.wait()

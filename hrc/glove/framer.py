@@ -231,8 +231,16 @@ class GloveFramer:
             if nxt >= 0:
                 if (nxt - i) % BURST_SIZE == 0:
                     return _Verdict.EMIT
-            elif horizon < i + self._run_horizon and not final:
-                return _Verdict.WAIT
+                if not silence_before:
+                    # Bytes were lost or added before the next silence and the lock
+                    # alone cannot say where: this window may be the shifted one.
+                    self.counters.ambiguous += 1
+                    return _Verdict.REJECT
+            elif horizon < i + self._run_horizon:
+                if not final:
+                    return _Verdict.WAIT
+                if not silence_before:
+                    return _Verdict.REJECT  # the input ended before the run could be checked
         anchored = silence_before or anchored_lock
         if self._timed:
             # Timing is available but did not settle the phase (a host stall
@@ -246,9 +254,7 @@ class GloveFramer:
                 len(self._buf) < i + 2 * BURST_SIZE or not self._valid(i + BURST_SIZE)
             ):
                 return _Verdict.REJECT  # a lone window is no evidence of phase
-            if self._competitors(i, lo) or (
-                not anchored and self._competitors(i + BURST_SIZE, lo)
-            ):
+            if self._competitors(i, lo) or (not anchored and self._competitors(i + BURST_SIZE, lo)):
                 self.counters.ambiguous += 1
                 return _Verdict.REJECT
             return _Verdict.EMIT

@@ -37,9 +37,7 @@ class LinkFaults:
     @classmethod
     def harsh(cls) -> LinkFaults:
         """1% loss, 0.5% flips, stalls and garbage: the recall >= 95% regime."""
-        return cls(
-            byte_loss=1e-2, bit_flip=5e-3, stall_rate_hz=1.0, garbage_rate_hz=0.5
-        )
+        return cls(byte_loss=1e-2, bit_flip=5e-3, stall_rate_hz=1.0, garbage_rate_hz=0.5)
 
 
 @dataclass(frozen=True, slots=True)

@@ -32,8 +32,8 @@ Users can write scripts as text, one keyframe per line::
   line in force at ``k * period`` (on a tie the later line wins; before the
   first line, the first line's values). Lines spaced exactly one period apart
   are therefore one message each (what ``dump_script`` writes). The script
-  ends at its last line's (or block's) time. Times are compared with 1 µs
-  tolerance.
+  ends with the first message at or after its last line's (or block's) time,
+  so the last line is always sent. Times are compared with 1 µs tolerance.
 
 Errors raise ``ValueError`` naming the file and line.
 """
@@ -288,7 +288,8 @@ def parse_script(
     end = _flatten(_parse(text, source), 0.0, keys, source)
     times = [t for t, _ in keys]
     period_ms = period_s * 1000.0
-    n = math.floor((end + _EPS_MS) / period_ms) + 1
+    # Up to the first sample at or after the end, so the last line is always sent.
+    n = max(0, math.ceil((end - _EPS_MS) / period_ms)) + 1
     out: list[Pressures] = []
     for k in range(n):
         i = bisect.bisect_right(times, k * period_ms + _EPS_MS) - 1

@@ -8,6 +8,7 @@ type, so hostile bodies raise ``DecodeError`` and nothing else.
 from __future__ import annotations
 
 import dataclasses
+import math
 import struct
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Final, TypeAlias
@@ -181,8 +182,8 @@ def _check_field(cls: type[Any], name: str, hint: str, value: Any) -> Any:
             raise DecodeError("bad_field", f"{where} must be an unsigned 64-bit integer")
         return value
     if hint == "float":
-        if type(value) not in (int, float):
-            raise DecodeError("bad_field", f"{where} must be a number")
+        if type(value) not in (int, float) or not math.isfinite(value):
+            raise DecodeError("bad_field", f"{where} must be a finite number")
         return float(value)
     if hint == "str":
         if type(value) is not str:

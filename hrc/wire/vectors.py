@@ -17,7 +17,6 @@ so a decoder test against these files is not circular.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import struct
@@ -29,7 +28,7 @@ from typing import Any, Final
 
 import msgpack
 
-from hrc.fingers import FINGERS, N_FINGERS
+from hrc.fingers import N_FINGERS
 from hrc.wire.constants import (
     CONTROL_HEADER_SIZE,
     CONTROL_MAX_BODY,
@@ -56,12 +55,12 @@ from hrc.wire.control import (
     encode_control,
 )
 from hrc.wire.frame import BODY_SIZE, FrameDatagram, encode_frame
+from hrc.wire.jsonform import control_json, frame_json
 from hrc.wire.trailer import CRC32
 
 #: Where the vectors live in a checkout (``<repo>/protocol/vectors``).
 DEFAULT_DIR: Final[Path] = Path(__file__).resolve().parents[2] / "protocol" / "vectors"
 
-AXES: Final[tuple[str, ...]] = ("x", "y", "z")
 U32_MAX: Final[int] = 0xFFFFFFFF
 U64_MAX: Final[int] = 0xFFFFFFFFFFFFFFFF
 F32_MAX: Final[float] = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
@@ -105,12 +104,6 @@ class Vector:
 # --------------------------------------------------------------------------- helpers
 
 
-def f32(x: float) -> float:
-    """``x`` rounded to the nearest float32, as a Python float."""
-    value: float = struct.unpack("<f", struct.pack("<f", x))[0]
-    return value
-
-
 def reseal(body: bytes | bytearray) -> bytes:
     """``body`` followed by a correct CRC-32 trailer."""
     b = bytes(body)
@@ -148,89 +141,6 @@ def control_raw(
 def _pack(obj: Any) -> bytes:
     packed: bytes = msgpack.packb(obj, use_bin_type=True)
     return packed
-
-
-def _json_float(x: float) -> float:
-    if not math.isfinite(x):  # pragma: no cover - generator bug, never on purpose
-        raise ValueError("golden vectors carry finite floats only")
-    return x
-
-
-# ------------------------------------------------------------------ expected JSON forms
-
-
-def frame_json(frame: FrameDatagram, data: bytes, description: str) -> dict[str, Any]:
-    """The decoded form of a valid FRAME, from the values that were encoded."""
-    flags = int(frame.flags)
-    positions = [f32(p) for p in frame.positions]
-    marker_word = 0
-    for k, s in enumerate(frame.marker_states):
-        marker_word |= int(s) << (2 * k)
-    return {
-        "valid": True,
-        "kind": "frame",
-        "description": description,
-        "size": len(data),
-        "canonical": True,
-        "version": VERSION,
-        "flags": flags,
-        "flag_names": [f.name for f in FrameFlags if f.value and flags & f.value],
-        "trailer_kind": int(TrailerKind.CRC32),
-        "marker_word": marker_word,
-        "marker_states": {
-            finger: MarkerState(s).name.lower()
-            for finger, s in zip(FINGERS, frame.marker_states, strict=True)
-        },
-        "session_id": frame.session_id,
-        "seq": frame.seq,
-        "t_send_ns": frame.t_send_ns,
-        "t_glove_ns": frame.t_glove_ns,
-        "t_mocap_ns": frame.t_mocap_ns,
-        "mocap_frame": frame.mocap_frame,
-        "glove_counter": frame.glove_counter,
-        "pressures": dict(zip(FINGERS, frame.pressures, strict=True)),
-        "glove_missed": min(frame.glove_missed, 255),
-        "positions": {
-            finger: {axis: _json_float(positions[3 * i + a]) for a, axis in enumerate(AXES)}
-            for i, finger in enumerate(FINGERS)
-        },
-        "trailer": data[BODY_SIZE:].hex(),
-    }
-
-
-def _field_json(value: Any) -> Any:
-    if isinstance(value, tuple):
-        return [_field_json(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _field_json(v) for k, v in value.items()}
-    if isinstance(value, float):
-        return _json_float(value)
-    return value
-
-
-def control_json(
-    dgram: ControlDatagram, data: bytes, description: str, *, canonical: bool
-) -> dict[str, Any]:
-    """The decoded form of a valid CONTROL: header values and every message field."""
-    msg = dgram.message
-    body_len = len(data) - CONTROL_HEADER_SIZE - TRAILER_SIZE
-    return {
-        "valid": True,
-        "kind": "control",
-        "description": description,
-        "size": len(data),
-        "canonical": canonical,
-        "version": VERSION,
-        "flags": 0,
-        "trailer_kind": int(TrailerKind.CRC32),
-        "body_len": body_len,
-        "session_id": dgram.session_id,
-        "seq": dgram.seq,
-        "type": msg.TYPE,
-        "fields": {f.name: _field_json(getattr(msg, f.name)) for f in dataclasses.fields(msg)},
-        "body": data[CONTROL_HEADER_SIZE : CONTROL_HEADER_SIZE + body_len].hex(),
-        "trailer": data[-TRAILER_SIZE:].hex(),
-    }
 
 
 def invalid_json(reason: str, description: str) -> dict[str, Any]:

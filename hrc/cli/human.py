@@ -1,0 +1,130 @@
+"""``hrc-human``: the human-side daemon and its tools."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from hrc.cli.common import base_parser, print_json, setup_logging
+from hrc.errors import HrcError
+
+
+def _cmd_decode_glove(args: argparse.Namespace) -> int:
+    from hrc.glove.decode import decode_glove_file  # noqa: PLC0415 - keep start-up light
+    from hrc.glove.framer import GloveFramer  # noqa: PLC0415
+
+    framer = GloveFramer(silence_s=args.silence_ms / 1e3)
+    raw = True if args.raw else None
+    try:
+        for d in decode_glove_file(args.capture, framer, raw=raw):
+            print_json({"t": d.t, "pressure": list(d.frame.pressures)})
+    finally:
+        if args.stats:
+            print(framer.counters.as_dict(), file=sys.stderr)
+    return 0
+
+
+def _cmd_sim_glove(args: argparse.Namespace) -> int:
+    from hrc.glove.config import GloveEmulatorConfig  # noqa: PLC0415
+    from hrc.glove.emulator import serve  # noqa: PLC0415
+
+    cfg = GloveEmulatorConfig(
+        period_s=args.period_ms / 1e3,
+        script=args.script,
+        capture=args.capture,
+        loop=not args.once,
+        byte_loss=args.loss,
+        bit_flip=args.flip,
+        stall_rate_hz=args.stall_rate,
+        seed=args.seed,
+        link_path=args.link,
+        wait_for_start=not args.no_wait,
+    )
+    asyncio.run(serve(cfg))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from hrc.bench import framing  # noqa: PLC0415
+
+    rows = framing.run(
+        seconds=args.seconds, seed=args.seed, captures=[Path(c) for c in args.capture]
+    )
+    print(framing.format_table(rows))
+    if args.json:
+        Path(args.json).write_text(
+            framing.to_json(rows, seconds=args.seconds, seed=args.seed) + "\n", encoding="utf-8"
+        )
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from hrc.demo_glove import run_demo  # noqa: PLC0415
+
+    return asyncio.run(run_demo(seconds=args.seconds, every=args.every, seed=args.seed))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = base_parser("hrc-human", "Human-side daemon: glove and motion capture -> FRAME datagrams.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("decode-glove", help="decode a glove capture or raw dump to JSON lines")
+    d.add_argument("capture", help="pcap/pcapng (link type 147) or a raw byte dump")
+    d.add_argument("--raw", action="store_true", help="treat the file as a raw byte dump")
+    d.add_argument("--silence-ms", type=float, default=4.0, help="inter-burst silence (default 4)")
+    d.add_argument("--stats", action="store_true", help="print framer counters to stderr")
+    d.set_defaults(func=_cmd_decode_glove)
+
+    s = sub.add_parser("sim-glove", help="a glove emulator on a pty (prints its path)")
+    s.add_argument("--period-ms", type=float, default=11.5)
+    s.add_argument("--script", help="pressure script file (see hrc.glove.script)")
+    s.add_argument("--capture", help="replay a recorded glove capture instead")
+    s.add_argument("--once", action="store_true", help="stop at the end instead of looping")
+    s.add_argument("--loss", type=float, default=0.0, help="per-byte loss probability")
+    s.add_argument("--flip", type=float, default=0.0, help="per-byte bit-flip probability")
+    s.add_argument("--stall-rate", type=float, default=0.0, help="stalls per second")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--link", help="keep a symlink to the pty here (like /dev/hrc-glove)")
+    s.add_argument("--no-wait", action="store_true", help="stream without waiting for '1'")
+    s.set_defaults(func=_cmd_sim_glove)
+
+    b = sub.add_parser("bench", help="benchmarks (measured against a baseline in the same run)")
+    bsub = b.add_subparsers(dest="bench", required=True)
+    bf = bsub.add_parser("framing", help="glove framer vs the thesis' rfind(255)")
+    bf.add_argument("--seconds", type=float, default=120.0, help="simulated glove time per dataset")
+    bf.add_argument("--seed", type=int, default=1)
+    bf.add_argument("--capture", action="append", default=[], help="capture with NAME.truth.json")
+    bf.add_argument("--json", help="write the results as JSON here")
+    bf.set_defaults(func=_cmd_bench)
+
+    m = sub.add_parser("demo", help="emulated glove -> serial -> framer -> UDP FRAMEs on loopback")
+    m.add_argument("--seconds", type=float, default=5.0)
+    m.add_argument("--every", type=int, default=20, help="print every Nth frame")
+    m.add_argument("--seed", type=int, default=1)
+    m.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    try:
+        rc: int = args.func(args)
+    except BrokenPipeError:
+        # The reader went away (``| head``): not an error; silence the final flush.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except (HrcError, OSError, ValueError) as exc:
+        print(f"hrc-human: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""``hrc-robot``: the robot-side daemon and its tools."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from hrc.cli.common import base_parser, print_json, setup_logging
+from hrc.errors import DecodeError, HrcError
+
+
+def datagram_json(data: bytes) -> dict[str, Any]:
+    from hrc.wire import ControlDatagram, decode_datagram  # noqa: PLC0415
+    from hrc.wire.jsonform import control_json, frame_json  # noqa: PLC0415
+
+    try:
+        d = decode_datagram(data)
+    except DecodeError as exc:
+        return {"valid": False, "reason": exc.reason, "detail": exc.detail, "size": len(data)}
+    if isinstance(d, ControlDatagram):
+        out = control_json(d, data, "", canonical=True)
+    else:
+        out = frame_json(d, data, "")
+    for k in ("description", "canonical"):
+        out.pop(k, None)
+    return out
+
+
+def _cmd_decode_udp(args: argparse.Namespace) -> int:
+    from hrc.capture import LINKTYPE_RAW, open_capture  # noqa: PLC0415
+    from hrc.capture.ipv4 import parse_udp  # noqa: PLC0415
+
+    for rec in open_capture(args.capture):
+        if rec.linktype != LINKTYPE_RAW:
+            continue
+        try:
+            pkt = parse_udp(rec.data)
+        except DecodeError:
+            continue
+        if args.port and args.port not in (pkt.sport, pkt.dport):
+            continue
+        print_json(
+            {"t": rec.t, "src": f"{pkt.src}:{pkt.sport}", "dst": f"{pkt.dst}:{pkt.dport}"}
+            | datagram_json(pkt.payload)
+        )
+    return 0
+
+
+class _Printer(asyncio.DatagramProtocol):
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        print_json({"src": f"{addr[0]}:{addr[1]}"} | datagram_json(data))
+        sys.stdout.flush()
+
+
+async def _listen(host: str, port: int, seconds: float | None) -> None:
+    loop = asyncio.get_running_loop()
+    transport, _ = await loop.create_datagram_endpoint(_Printer, local_addr=(host, port))
+    try:
+        await asyncio.sleep(seconds if seconds is not None else float("inf"))
+    finally:
+        transport.close()
+
+
+def _cmd_listen(args: argparse.Namespace) -> int:
+    asyncio.run(_listen(args.host, args.port, args.seconds))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = base_parser("hrc-robot", "Robot-side daemon: FRAME datagrams -> intent -> arm motion.")
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("decode-udp", help="decode hrc datagrams in a pcap/pcapng to JSON lines")
+    d.add_argument("capture", help="capture with IPv4/UDP records (link type 101)")
+    d.add_argument("--port", type=int, default=0, help="only datagrams to or from this port")
+    d.set_defaults(func=_cmd_decode_udp)
+    listen = sub.add_parser("listen", help="print every hrc datagram received on a UDP port")
+    listen.add_argument("--host", default="127.0.0.1")
+    listen.add_argument("--port", type=int, required=True)
+    listen.add_argument("--seconds", type=float, help="stop after this long")
+    listen.set_defaults(func=_cmd_listen)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    try:
+        rc: int = args.func(args)
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except (HrcError, OSError, ValueError) as exc:
+        print(f"hrc-robot: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,365 @@
+"""The glove emulator on a real pty, read through the slave device as a host would.
+
+Timing assertions are deliberately loose (the machine may be loaded): the
+period is checked on average, never per message.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+import tty
+from collections.abc import Coroutine
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hrc.capture import LINKTYPE_USER0, PcapWriter
+from hrc.glove.config import GloveEmulatorConfig
+from hrc.glove.emulator import GloveEmulator
+from hrc.glove.link_model import LinkFaults
+from hrc.glove.message import BURST_SIZE, encode_burst
+from hrc.glove.script import random_walk, static, sweep_all_values
+
+EPOCH_NS = 1_700_000_000_000_000_000
+REPO = Path(__file__).resolve().parents[1]
+
+
+def bursts(script: list[tuple[int, int, int, int, int]]) -> bytes:
+    return b"".join(map(encode_burst, script))
+
+
+def run(coro: Coroutine[Any, Any, Any], timeout: float = 10.0) -> Any:
+    return asyncio.run(asyncio.wait_for(coro, timeout))
+
+
+class Port:
+    """The host side: the pty slave opened raw and read with select."""
+
+    def __init__(self, path: str) -> None:
+        self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(self.fd)
+        self.closed_by_device = False
+
+    def write(self, data: bytes) -> None:
+        os.write(self.fd, data)
+
+    def reads(self, *, seconds: float, until_bytes: int | None = None) -> list[tuple[float, bytes]]:
+        out: list[tuple[float, bytes]] = []
+        total = 0
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            if until_bytes is not None and total >= until_bytes:
+                break
+            ready, _, _ = select.select([self.fd], [], [], left)
+            if not ready:
+                continue
+            try:
+                data = os.read(self.fd, 4096)
+            except OSError:
+                data = b""
+            if not data:  # EOF/EIO: the device went away
+                self.closed_by_device = True
+                break
+            out.append((time.monotonic(), data))
+            total += len(data)
+        return out
+
+    def read(self, **kwargs: Any) -> bytes:
+        return b"".join(d for _, d in self.reads(**kwargs))
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def test_sends_nothing_until_it_reads_1_then_doubled_messages():
+    script = sweep_all_values()[:30]
+    with GloveEmulator(script) as emu:
+        port = Port(emu.path)
+        try:
+            assert port.read(seconds=0.15) == b""
+            port.write(b"0x\r\n2")  # not the start byte: still silent
+            assert port.read(seconds=0.1) == b""
+            assert not emu.started
+            port.write(b"1")
+            data = port.read(seconds=3.0, until_bytes=30 * BURST_SIZE)
+        finally:
+            port.close()
+        assert emu.wait_finished_blocking(2.0)
+    assert data == bursts(script)
+    assert data[:12] == bytes([0xFF, 0, 51, 102, 153, 204]) * 2
+    c = emu.counters
+    assert (c["starts"], c["host_bytes"], c["messages_sent"]) == (1, 6, 30)
+    assert [m.pressures for m in emu.messages] == script
+    assert [m.k for m in emu.messages] == list(range(30))
+    assert all(m.intact for m in emu.messages)
+
+
+def test_period_is_right_on_average():
+    script = static((1, 2, 3, 4, 5), 41)
+    with GloveEmulator(script) as emu:
+        port = Port(emu.path)
+        try:
+            port.write(b"1")
+            reads = port.reads(seconds=3.0, until_bytes=41 * BURST_SIZE)
+        finally:
+            port.close()
+    sent = [m.t_sent for m in emu.messages]
+    assert len(sent) == 41
+    assert 0.005 < (sent[-1] - sent[0]) / 40 < 0.030
+    # The host sees the same pace (reads may merge on a loaded machine).
+    assert 0.005 < (reads[-1][0] - reads[0][0]) / 40 < 0.030
+
+
+def test_without_wait_for_start_it_streams_at_once():
+    with GloveEmulator(static((9, 9, 9, 9, 9), 5), wait_for_start=False) as emu:
+        port = Port(emu.path)
+        try:
+            data = port.read(seconds=2.0, until_bytes=5 * BURST_SIZE)
+        finally:
+            port.close()
+    # Written before the port was opened or after: the bytes are the firmware's.
+    assert data == bursts(static((9, 9, 9, 9, 9), 5))[-len(data) :]
+    assert emu.counters["starts"] == 0
+
+
+def received_with(faults: LinkFaults, script: list[Any], seed: int = 3) -> tuple[bytes, Any]:
+    with GloveEmulator(script, faults=faults, seed=seed, jitter_s=0.0) as emu:
+        port = Port(emu.path)
+        try:
+            port.write(b"1")
+            assert emu.wait_finished_blocking(5.0)
+            data = port.read(seconds=0.3)
+        finally:
+            port.close()
+    return data, emu
+
+
+def test_byte_faults_change_bytes_and_are_recorded():
+    script = random_walk(60, seed=1)
+    clean = bursts(script)
+    data, emu = received_with(LinkFaults(byte_loss=0.02, bit_flip=0.02), script)
+    c = emu.counters
+    assert data != clean
+    assert c["bytes_lost"] > 0
+    assert c["bits_flipped"] > 0
+    assert len(data) == len(clean) - c["bytes_lost"] == c["bytes_written"]
+    damaged = [m for m in emu.messages if not m.intact]
+    assert 0 < len(damaged) < len(script)
+    # Every intact message arrived as its exact burst, in order.
+    pos = 0
+    for m in emu.messages:
+        if m.intact:
+            pos = data.index(encode_burst(m.pressures), pos) + BURST_SIZE
+    # Same seed, same faults: the ground truth is reproducible.
+    again, emu2 = received_with(LinkFaults(byte_loss=0.02, bit_flip=0.02), script)
+    assert again == data
+    assert emu2.messages[-1].intact == emu.messages[-1].intact
+
+
+def test_stalls_deliver_everything_late():
+    script = random_walk(80, seed=2)
+    faults = LinkFaults(stall_rate_hz=10.0, stall_s=(0.05, 0.05))
+    with GloveEmulator(script, faults=faults, seed=4) as emu:
+        port = Port(emu.path)
+        try:
+            port.write(b"1")
+            reads = port.reads(seconds=4.0, until_bytes=80 * BURST_SIZE)
+        finally:
+            port.close()
+    assert b"".join(d for _, d in reads) == bursts(script)
+    assert emu.counters["stalls"] >= 1
+    assert all(end - start == pytest.approx(0.05) for start, end in emu.stalls)
+    # A 50 ms stall holds back ~4 messages that then arrive in one write.
+    assert max(len(d) for _, d in reads) >= 3 * BURST_SIZE
+    assert all(m.intact for m in emu.messages)
+
+
+def test_garbage_between_bursts():
+    script = random_walk(60, seed=5)
+    data, emu = received_with(LinkFaults(garbage_rate_hz=30.0, garbage_len=(1, 4)), script)
+    assert emu.counters["garbage_bytes"] > 0
+    assert len(data) == len(bursts(script)) + emu.counters["garbage_bytes"]
+    pos = 0
+    for p in script:
+        pos = data.index(encode_burst(p), pos) + BURST_SIZE
+
+
+def test_symlink_follows_unplug_and_replug(tmp_path: Path):
+    link = tmp_path / "hrc-glove"
+    script = static((5, 5, 5, 5, 5), 20) + static((6, 6, 6, 6, 6), 500)
+    with GloveEmulator(script, link_path=link) as emu:
+        assert os.readlink(link) == emu.path
+        port = Port(str(link))
+        port.write(b"1")
+        assert port.read(seconds=2.0, until_bytes=20 * BURST_SIZE)[:12] == encode_burst((5,) * 5)
+        emu.unplug()
+        assert not emu.plugged
+        assert not link.exists()
+        assert not link.is_symlink()
+        port.read(seconds=1.0, until_bytes=10**6)
+        assert port.closed_by_device  # the host's read fails, as on a pulled USB cable
+        port.close()
+        with pytest.raises(RuntimeError, match="not plugged"):
+            _ = emu.path
+        emu.replug()
+        assert os.readlink(link) == emu.path
+        port = Port(str(link))
+        try:
+            # A power-cycled glove waits for '1' again.
+            assert port.read(seconds=0.1) == b""
+            port.write(b"1")
+            data = port.read(seconds=2.0, until_bytes=3 * BURST_SIZE)
+        finally:
+            port.close()
+        assert data[:BURST_SIZE] in (encode_burst((5,) * 5), encode_burst((6,) * 5))
+        c = emu.counters
+        assert (c["plugs"], c["unplugs"], c["starts"]) == (2, 1, 2)
+    assert not link.is_symlink()
+
+
+def test_link_path_never_clobbers_a_real_file(tmp_path: Path):
+    path = tmp_path / "not-a-link"
+    path.write_text("keep me")
+    with pytest.raises(FileExistsError), GloveEmulator(static((1,) * 5, 1), link_path=path):
+        pass
+    assert path.read_text() == "keep me"
+
+
+def write_capture(path: Path, chunks: list[tuple[float, bytes]]) -> None:
+    with PcapWriter(path, LINKTYPE_USER0, nanosecond=False) as w:
+        for t, data in chunks:
+            w.write((EPOCH_NS + round(t * 1e9), data))
+
+
+def test_replays_a_capture_at_recorded_timing(tmp_path: Path):
+    burst = encode_burst((1, 2, 3, 4, 255))
+    chunks = [(0.0, burst[:5]), (0.001, burst[5:]), (0.05, burst), (0.1, burst + burst[:3])]
+    path = tmp_path / "glove.pcap"
+    write_capture(path, chunks)
+    with GloveEmulator(capture=path) as emu:
+        port = Port(emu.path)
+        try:
+            port.write(b"1")
+            reads = port.reads(seconds=2.0, until_bytes=sum(len(d) for _, d in chunks))
+        finally:
+            port.close()
+        assert emu.wait_finished_blocking(1.0)
+    assert b"".join(d for _, d in reads) == b"".join(d for _, d in chunks)
+    assert 0.05 < reads[-1][0] - reads[0][0] < 0.5
+    assert emu.messages == []  # a capture has no message-level ground truth
+
+
+def test_loop_restarts_the_script():
+    script = [(1,) * 5, (2,) * 5, (3,) * 5]
+    with GloveEmulator(script, loop=True) as emu:
+        port = Port(emu.path)
+        try:
+            port.write(b"1")
+            data = port.read(seconds=3.0, until_bytes=8 * BURST_SIZE)
+        finally:
+            port.close()
+        assert not emu.wait_finished_blocking(0.0)
+    assert data[: 8 * BURST_SIZE] == bursts((script * 3)[:8])
+
+
+def test_async_context_manager():
+    async def main() -> bytes:
+        script = random_walk(10, seed=9)
+        async with GloveEmulator(script) as emu:
+            loop = asyncio.get_running_loop()
+            fd = os.open(emu.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            tty.setraw(fd)
+            got = bytearray()
+            done = asyncio.Event()
+
+            def readable() -> None:
+                got.extend(os.read(fd, 4096))
+                if len(got) >= 10 * BURST_SIZE:
+                    done.set()
+
+            loop.add_reader(fd, readable)
+            try:
+                os.write(fd, b"1")
+                await emu.wait_finished()
+                await done.wait()
+            finally:
+                loop.remove_reader(fd)
+                os.close(fd)
+            assert got == bursts(script)
+            return bytes(got)
+
+    assert run(main())
+
+
+def test_bad_scripts_and_configs_fail_early():
+    with pytest.raises(ValueError, match="5 pressures"):
+        GloveEmulator([(1, 2, 3, 4, 256)])
+    with pytest.raises(ValueError, match="not both"):
+        GloveEmulator([(1,) * 5], capture="x.pcap")
+    with pytest.raises(ValueError, match="jitter"):
+        GloveEmulator([(1,) * 5], period_s=0.01, jitter_s=0.006)
+    for bad in (
+        {"period_s": 0.0},
+        {"jitter_s": 0.01},
+        {"byte_loss": 2.0},
+        {"stall_s": (0.05, 0.01)},
+        {"script": "a.txt", "capture": "b.pcap"},
+    ):
+        with pytest.raises(ValueError):
+            GloveEmulatorConfig(**bad)
+
+
+def test_from_config_plays_a_text_script(tmp_path: Path):
+    path = tmp_path / "grasp.txt"
+    path.write_text("0 1 2 3 4 5\n11.5 255 255 255 255 255\n23 0 0 0 0 0\n")
+    emu = GloveEmulator.from_config(GloveEmulatorConfig(script=str(path), loop=False))
+    with emu:
+        port = Port(emu.path)
+        try:
+            port.write(b"1")
+            data = port.read(seconds=2.0, until_bytes=3 * BURST_SIZE)
+        finally:
+            port.close()
+    assert data == bursts([(1, 2, 3, 4, 5), (255,) * 5, (0,) * 5])
+
+
+def test_serve_prints_paths_and_stops_on_sigterm(tmp_path: Path):
+    link = tmp_path / "glove"
+    code = (
+        "import asyncio\n"
+        "from hrc.glove.emulator import GloveEmulatorConfig, serve\n"
+        f"asyncio.run(serve(GloveEmulatorConfig(link_path={str(link)!r}, seed=1)))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=env
+    )
+    try:
+        assert proc.stdout is not None
+        pty_line = proc.stdout.readline().strip()
+        link_line = proc.stdout.readline().strip()
+        assert pty_line.startswith("pty: /dev/")
+        assert link_line == f"link: {link}"
+        assert os.readlink(link) == pty_line.removeprefix("pty: ")
+        port = Port(str(link))
+        try:
+            port.write(b"1")
+            data = port.read(seconds=3.0, until_bytes=BURST_SIZE)
+        finally:
+            port.close()
+        assert data[0] == 0xFF
+        assert data[:6] == data[6:12]
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=5) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert not link.is_symlink()
