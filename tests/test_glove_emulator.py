@@ -78,7 +78,7 @@ class Port:
         os.close(self.fd)
 
 
-def test_sends_nothing_until_it_reads_1_then_doubled_messages():
+def test_sends_nothing_until_it_reads_1_then_doubled_messages() -> None:
     script = sweep_all_values()[:30]
     with GloveEmulator(script) as emu:
         port = Port(emu.path)
@@ -101,7 +101,7 @@ def test_sends_nothing_until_it_reads_1_then_doubled_messages():
     assert all(m.intact for m in emu.messages)
 
 
-def test_period_is_right_on_average():
+def test_period_is_right_on_average() -> None:
     script = static((1, 2, 3, 4, 5), 41)
     with GloveEmulator(script) as emu:
         port = Port(emu.path)
@@ -117,15 +117,20 @@ def test_period_is_right_on_average():
     assert 0.005 < (reads[-1][0] - reads[0][0]) / 40 < 0.030
 
 
-def test_without_wait_for_start_it_streams_at_once():
-    with GloveEmulator(static((9, 9, 9, 9, 9), 5), wait_for_start=False) as emu:
-        port = Port(emu.path)
+def test_without_wait_for_start_it_streams_at_once() -> None:
+    script = random_walk(40, seed=8)
+    with GloveEmulator(script, wait_for_start=False) as emu:
+        time.sleep(0.05)  # streaming before anyone opened the port
+        port = Port(emu.path)  # (opening raw flushes what was queued)
         try:
-            data = port.read(seconds=2.0, until_bytes=5 * BURST_SIZE)
+            data = port.read(seconds=1.0, until_bytes=10**6)
         finally:
             port.close()
-    # Written before the port was opened or after: the bytes are the firmware's.
-    assert data == bursts(static((9, 9, 9, 9, 9), 5))[-len(data) :]
+        assert emu.wait_finished_blocking(1.0)
+    # Whole bursts from some message on: writes are atomic.
+    assert data
+    assert bursts(script).endswith(data)
+    assert len(data) % BURST_SIZE == 0
     assert emu.counters["starts"] == 0
 
 
@@ -141,7 +146,7 @@ def received_with(faults: LinkFaults, script: list[Any], seed: int = 3) -> tuple
     return data, emu
 
 
-def test_byte_faults_change_bytes_and_are_recorded():
+def test_byte_faults_change_bytes_and_are_recorded() -> None:
     script = random_walk(60, seed=1)
     clean = bursts(script)
     data, emu = received_with(LinkFaults(byte_loss=0.02, bit_flip=0.02), script)
@@ -163,7 +168,7 @@ def test_byte_faults_change_bytes_and_are_recorded():
     assert emu2.messages[-1].intact == emu.messages[-1].intact
 
 
-def test_stalls_deliver_everything_late():
+def test_stalls_deliver_everything_late() -> None:
     script = random_walk(80, seed=2)
     faults = LinkFaults(stall_rate_hz=10.0, stall_s=(0.05, 0.05))
     with GloveEmulator(script, faults=faults, seed=4) as emu:
@@ -181,7 +186,7 @@ def test_stalls_deliver_everything_late():
     assert all(m.intact for m in emu.messages)
 
 
-def test_garbage_between_bursts():
+def test_garbage_between_bursts() -> None:
     script = random_walk(60, seed=5)
     data, emu = received_with(LinkFaults(garbage_rate_hz=30.0, garbage_len=(1, 4)), script)
     assert emu.counters["garbage_bytes"] > 0
@@ -191,7 +196,7 @@ def test_garbage_between_bursts():
         pos = data.index(encode_burst(p), pos) + BURST_SIZE
 
 
-def test_symlink_follows_unplug_and_replug(tmp_path: Path):
+def test_symlink_follows_unplug_and_replug(tmp_path: Path) -> None:
     link = tmp_path / "hrc-glove"
     script = static((5, 5, 5, 5, 5), 20) + static((6, 6, 6, 6, 6), 500)
     with GloveEmulator(script, link_path=link) as emu:
@@ -224,7 +229,7 @@ def test_symlink_follows_unplug_and_replug(tmp_path: Path):
     assert not link.is_symlink()
 
 
-def test_link_path_never_clobbers_a_real_file(tmp_path: Path):
+def test_link_path_never_clobbers_a_real_file(tmp_path: Path) -> None:
     path = tmp_path / "not-a-link"
     path.write_text("keep me")
     with pytest.raises(FileExistsError), GloveEmulator(static((1,) * 5, 1), link_path=path):
@@ -238,7 +243,7 @@ def write_capture(path: Path, chunks: list[tuple[float, bytes]]) -> None:
             w.write((EPOCH_NS + round(t * 1e9), data))
 
 
-def test_replays_a_capture_at_recorded_timing(tmp_path: Path):
+def test_replays_a_capture_at_recorded_timing(tmp_path: Path) -> None:
     burst = encode_burst((1, 2, 3, 4, 255))
     chunks = [(0.0, burst[:5]), (0.001, burst[5:]), (0.05, burst), (0.1, burst + burst[:3])]
     path = tmp_path / "glove.pcap"
@@ -256,7 +261,7 @@ def test_replays_a_capture_at_recorded_timing(tmp_path: Path):
     assert emu.messages == []  # a capture has no message-level ground truth
 
 
-def test_loop_restarts_the_script():
+def test_loop_restarts_the_script() -> None:
     script = [(1,) * 5, (2,) * 5, (3,) * 5]
     with GloveEmulator(script, loop=True) as emu:
         port = Port(emu.path)
@@ -269,7 +274,7 @@ def test_loop_restarts_the_script():
     assert data[: 8 * BURST_SIZE] == bursts((script * 3)[:8])
 
 
-def test_async_context_manager():
+def test_async_context_manager() -> None:
     async def main() -> bytes:
         script = random_walk(10, seed=9)
         async with GloveEmulator(script) as emu:
@@ -298,7 +303,7 @@ def test_async_context_manager():
     assert run(main())
 
 
-def test_bad_scripts_and_configs_fail_early():
+def test_bad_scripts_and_configs_fail_early() -> None:
     with pytest.raises(ValueError, match="5 pressures"):
         GloveEmulator([(1, 2, 3, 4, 256)])
     with pytest.raises(ValueError, match="not both"):
@@ -310,13 +315,14 @@ def test_bad_scripts_and_configs_fail_early():
         {"jitter_s": 0.01},
         {"byte_loss": 2.0},
         {"stall_s": (0.05, 0.01)},
+        {"garbage_rate_hz": -1.0},
         {"script": "a.txt", "capture": "b.pcap"},
     ):
         with pytest.raises(ValueError):
             GloveEmulatorConfig(**bad)
 
 
-def test_from_config_plays_a_text_script(tmp_path: Path):
+def test_from_config_plays_a_text_script(tmp_path: Path) -> None:
     path = tmp_path / "grasp.txt"
     path.write_text("0 1 2 3 4 5\n11.5 255 255 255 255 255\n23 0 0 0 0 0\n")
     emu = GloveEmulator.from_config(GloveEmulatorConfig(script=str(path), loop=False))
@@ -330,7 +336,7 @@ def test_from_config_plays_a_text_script(tmp_path: Path):
     assert data == bursts([(1, 2, 3, 4, 5), (255,) * 5, (0,) * 5])
 
 
-def test_serve_prints_paths_and_stops_on_sigterm(tmp_path: Path):
+def test_serve_prints_paths_and_stops_on_sigterm(tmp_path: Path) -> None:
     link = tmp_path / "glove"
     code = (
         "import asyncio\n"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from glove_streams import BurstPlan, Reads, build_reads
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, note, settings
 from hypothesis import strategies as st
 
 from hrc.capture import open_capture
@@ -255,16 +255,12 @@ def _sent_within(frame_t: float, sent: list[float], msgs: list[P], horizon: floa
 @given(st.data(), st.lists(message, min_size=1, max_size=40), st.integers(0, BURST_SIZE - 1))
 def test_property_never_a_frame_that_was_not_sent(data: st.DataObject, msgs: list[P], start: int) -> None:
     plans = [data.draw(faulty_plan(m)) for m in msgs]
+    note(f"faults: {[(k, p) for k, p in enumerate(plans) if p.lost or p.flips or p.splits or p.garbage_after or p.stall_after_s]}")
     reads, sent = build_reads(plans)
     t0, d0 = reads[0]
     reads[0] = (t0, d0[start:])
     for fr in feed_all(reads):
         assert fr.time is not None
-        if fr.pressures not in _sent_within(fr.time, sent, msgs):
-            for k, pl in enumerate(plans):
-                if pl.lost or pl.flips or pl.splits or pl.garbage_after or pl.stall_after_s:
-                    print("PLAN", k, pl)
-            print("MSGS", msgs, "START", start)
         assert fr.pressures in _sent_within(fr.time, sent, msgs), fr
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import os
 import textwrap
 from pathlib import Path
 
@@ -29,12 +28,6 @@ from hrc.glove.script import (
 EPOCH_NS = 1_700_000_000_000_000_000
 
 
-def samples_dir() -> Path:
-    shared = os.environ.get("HRC_SHARED")
-    base = Path(shared) if shared else Path(__file__).resolve().parents[2] / "shared"
-    return base / "samples"
-
-
 def longest_run(values: list[int], value: int) -> int:
     best = run = 0
     for v in values:
@@ -46,7 +39,7 @@ def longest_run(values: list[int], value: int) -> int:
 # -- generators ---------------------------------------------------------------
 
 
-def test_static_and_ramp():
+def test_static_and_ramp() -> None:
     assert static((1, 2, 3, 4, 5), 3) == [(1, 2, 3, 4, 5)] * 3
     r = ramp((0, 0, 0, 0, 255), (255, 100, 0, 10, 0), 6)
     assert r[0] == (0, 0, 0, 0, 255)
@@ -60,7 +53,7 @@ def test_static_and_ramp():
 
 
 @pytest.mark.parametrize("n", [1, 2])
-def test_sweep_covers_every_value_on_every_finger(n: int):
+def test_sweep_covers_every_value_on_every_finger(n: int) -> None:
     sweep = sweep_all_values(n)
     assert len(sweep) == 256 * n
     for f in range(5):
@@ -68,7 +61,7 @@ def test_sweep_covers_every_value_on_every_finger(n: int):
     assert sweep[:n] == [sweep[0]] * n
 
 
-def test_grab_release_is_deterministic_and_realistic():
+def test_grab_release_is_deterministic_and_realistic() -> None:
     a = grab_release(3000, seed=7)
     assert a == grab_release(3000, seed=7)
     assert a != grab_release(3000, seed=8)
@@ -86,7 +79,7 @@ def test_grab_release_is_deterministic_and_realistic():
     assert max(means) - min(means) > 20
 
 
-def test_random_walk():
+def test_random_walk() -> None:
     w = random_walk(500, seed=1, p255=0.0, step=4)
     assert w == random_walk(500, seed=1, p255=0.0, step=4)
     assert all(abs(x[f] - y[f]) <= 4 for x, y in itertools.pairwise(w) for f in range(5))
@@ -108,7 +101,7 @@ def docstring_example() -> str:
     return textwrap.dedent(block)
 
 
-def test_docstring_example_parses_as_documented():
+def test_docstring_example_parses_as_documented() -> None:
     period_s = 0.05
     s = parse_script(docstring_example(), period_s=period_s)
     grasp = (255, 255, 180, 90, 40)
@@ -125,7 +118,7 @@ def test_docstring_example_parses_as_documented():
     assert s[38] == (0, 0, 0, 0, 0)
 
 
-def test_lines_at_the_period_are_one_message_each():
+def test_lines_at_the_period_are_one_message_each() -> None:
     text = "0 1 1 1 1 1\n11.5 2 2 2 2 2\n23 3 3 3 3 3\n"
     assert parse_script(text) == [(1,) * 5, (2,) * 5, (3,) * 5]
     # Sample-and-hold: a slow script holds, a fast one is sampled.
@@ -135,7 +128,7 @@ def test_lines_at_the_period_are_one_message_each():
     assert parse_script("20 4 4 4 4 4\n") == [(4,) * 5] * 3
 
 
-def test_nested_repeats():
+def test_nested_repeats() -> None:
     text = """
     repeat 2
       repeat 2
@@ -173,19 +166,19 @@ def test_nested_repeats():
         ("0 1 1 1 1 1\nrepeat 2\n0 1 1 1 1 1\n10 2 2 2 2 2\nend\n15 1 1 1 1 1\n", 6, "before"),
     ],
 )
-def test_errors_name_the_line(text: str, line: int, why: str):
+def test_errors_name_the_line(text: str, line: int, why: str) -> None:
     with pytest.raises(ValueError, match=rf"^demo.txt:{line}: .*{why}"):
         parse_script(text, source="demo.txt")
 
 
-def test_empty_script_is_an_error(tmp_path: Path):
+def test_empty_script_is_an_error(tmp_path: Path) -> None:
     path = tmp_path / "empty.txt"
     path.write_text("# nothing\n\n")
     with pytest.raises(ValueError, match=r"empty\.txt: the script has no lines"):
         load_script(path)
 
 
-def test_load_script_names_the_file(tmp_path: Path):
+def test_load_script_names_the_file(tmp_path: Path) -> None:
     path = tmp_path / "grasp.txt"
     path.write_text("0 1 2 3 4 5\n11.5 1 2 3 4\n")
     with pytest.raises(ValueError, match=r"grasp\.txt:2: "):
@@ -202,14 +195,16 @@ pressures_st = st.tuples(*[st.integers(0, 255)] * 5)
     st.lists(pressures_st, min_size=1, max_size=60),
     st.sampled_from([0.0115, 0.01, 0.0123456, 0.1]),
 )
-def test_dump_parse_round_trip(messages: list[tuple[int, int, int, int, int]], period_s: float):
+def test_dump_parse_round_trip(
+    messages: list[tuple[int, int, int, int, int]], period_s: float
+) -> None:
     assert parse_script(dump_script(messages, period_s=period_s), period_s=period_s) == messages
 
 
 # -- captures -----------------------------------------------------------------
 
 
-def test_from_capture_decodes_a_recorded_link(tmp_path: Path):
+def test_from_capture_decodes_a_recorded_link(tmp_path: Path) -> None:
     sent = random_walk(200, seed=4, p255=0.05)
     link = simulate_link(sent, seed=5)
     path = tmp_path / "glove.pcap"
@@ -219,7 +214,7 @@ def test_from_capture_decodes_a_recorded_link(tmp_path: Path):
     assert from_capture(path) == sent
 
 
-def test_from_capture_skips_other_link_types(tmp_path: Path):
+def test_from_capture_skips_other_link_types(tmp_path: Path) -> None:
     sent = grab_release(100, seed=1)
     link = simulate_link(sent, seed=2)
     path = tmp_path / "mixed.pcapng"
@@ -231,10 +226,7 @@ def test_from_capture_skips_other_link_types(tmp_path: Path):
     assert from_capture(path) == sent
 
 
-def test_from_capture_on_the_shared_sample():
-    path = samples_dir() / "glove-clean.pcap"
-    if not path.exists():
-        pytest.skip(f"shared sample {path} not present")
-    pressures = from_capture(path)
+def test_from_capture_on_the_shared_sample(samples_dir: Path) -> None:
+    pressures = from_capture(samples_dir / "glove-clean.pcap")
     assert len(pressures) > 580
     assert all(len(p) == 5 and all(0 <= v <= 255 for v in p) for p in pressures)

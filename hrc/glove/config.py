@@ -74,8 +74,8 @@ class BleLinkConfig:
     def __post_init__(self) -> None:
         if (self.address is None) == (self.name is None):
             raise ValueError("give exactly one of address and name")
-        if not self.characteristic_uuid:
-            raise ValueError("characteristic_uuid must not be empty")
+        if not (self.service_uuid and self.characteristic_uuid):
+            raise ValueError("service_uuid and characteristic_uuid must not be empty")
         if self.scan_timeout_s <= 0 or self.connect_timeout_s <= 0:
             raise ValueError("scan and connect timeouts must be positive")
         _check_backoff(self.backoff_initial_s, self.backoff_max_s)
@@ -125,6 +125,8 @@ class GloveEmulatorConfig:
     seed: int = 0
     link_path: str | None = None
     wait_for_start: bool = True
+    #: Bursts of random bytes between messages, per second (a noisy line).
+    garbage_rate_hz: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_s) and self.period_s > 0):
@@ -135,8 +137,8 @@ class GloveEmulatorConfig:
             raise ValueError("give a script or a capture, not both")
         _check_probability("byte_loss", self.byte_loss)
         _check_probability("bit_flip", self.bit_flip)
-        if self.stall_rate_hz < 0:
-            raise ValueError(f"stall_rate_hz must be >= 0, got {self.stall_rate_hz}")
+        if self.stall_rate_hz < 0 or self.garbage_rate_hz < 0:
+            raise ValueError("stall_rate_hz and garbage_rate_hz must be >= 0")
         lo, hi = self.stall_s
         if not 0 <= lo <= hi:
             raise ValueError(f"stall_s must be (min, max) with 0 <= min <= max, got {self.stall_s}")

@@ -113,8 +113,11 @@ class GloveEmulator:
         self.faults = faults or LinkFaults()
         self.link_path = Path(link_path) if link_path is not None else None
         self.wait_for_start = wait_for_start
-        # Separate streams, so enabling a fault does not change the timing.
-        self._rng_faults = random.Random(f"{seed}/faults")
+        # One stream per concern: byte damage must not depend on when (timing-
+        # dependent) stall and garbage draws happen, nor timing on the faults.
+        self._rng_bytes = random.Random(f"{seed}/bytes")
+        self._rng_stalls = random.Random(f"{seed}/stalls")
+        self._rng_garbage = random.Random(f"{seed}/garbage")
         self._rng_timing = random.Random(f"{seed}/timing")
         self._source = self._items()
         #: Every message written, in order (ground truth for scoring).
@@ -163,6 +166,7 @@ class GloveEmulator:
             bit_flip=config.bit_flip,
             stall_rate_hz=config.stall_rate_hz,
             stall_s=config.stall_s,
+            garbage_rate_hz=config.garbage_rate_hz,
         )
         return cls(
             script,
@@ -393,8 +397,8 @@ class GloveEmulator:
         loop = asyncio.get_running_loop()
         t0 = loop.time()
         f = self.faults
-        self._next_stall = _next_event(self._rng_faults, t0, f.stall_rate_hz)
-        self._next_garbage = _next_event(self._rng_faults, t0, f.garbage_rate_hz)
+        self._next_stall = _next_event(self._rng_stalls, t0, f.stall_rate_hz)
+        self._next_garbage = _next_event(self._rng_garbage, t0, f.garbage_rate_hz)
         # A replugged glove restarts its schedule; the script goes on where it was.
         first_t: float | None = None
         for t_item, item in self._source:
@@ -435,7 +439,7 @@ class GloveEmulator:
         self._send(session, data, msg)
 
     def _send_garbage(self, session: _Session) -> None:
-        rng, f = self._rng_faults, self.faults
+        rng, f = self._rng_garbage, self.faults
         data = bytes(rng.randrange(256) for _ in range(rng.randint(*f.garbage_len)))
         self._counters["garbage_bytes"] += len(data)
         self._next_garbage = _next_event(rng, self._next_garbage, f.garbage_rate_hz)
@@ -446,9 +450,9 @@ class GloveEmulator:
         now = self._loop_ref.time()
         if now >= self._next_stall:
             lo, hi = self.faults.stall_s
-            self._stall_until = now + self._rng_faults.uniform(lo, hi)
+            self._stall_until = now + self._rng_stalls.uniform(lo, hi)
             self._next_stall = _next_event(
-                self._rng_faults, self._stall_until, self.faults.stall_rate_hz
+                self._rng_stalls, self._stall_until, self.faults.stall_rate_hz
             )
             self._counters["stalls"] += 1
             self.stalls.append((now, self._stall_until))
@@ -474,7 +478,7 @@ class GloveEmulator:
         self._counters["bytes_dropped"] += len(data) - n
 
     def _damage(self, data: bytes) -> tuple[bytes, bool]:
-        f, rng = self.faults, self._rng_faults
+        f, rng = self.faults, self._rng_bytes
         if not (f.byte_loss or f.bit_flip):
             return data, False
         out = bytearray()

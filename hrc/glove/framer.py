@@ -185,10 +185,19 @@ class GloveFramer:
         if len(self._buf) < i + 2 * BURST_SIZE and not final:
             return _Verdict.WAIT  # rivals overlapping this window are not all visible yet
         rivals = self._competitors(i, lo)
-        if not rivals and not need_chain:
-            return _Verdict.EMIT
         forced = final or len(self._buf) - i >= self._hold_bytes
         mine, alive = self._chain(i)
+        # Half a burst off, a static hand verifies too (second copy + next first
+        # copy) with the same values; only a change of values ends that phase.
+        for j in (i - MESSAGE_SIZE, i + MESSAGE_SIZE):
+            if j >= lo and j + BURST_SIZE <= len(self._buf) and self._valid(j):
+                theirs, their_alive = self._chain(j)
+                if theirs > mine and not alive:
+                    return _Verdict.REJECT
+                if theirs >= mine and (alive or their_alive) and not forced:
+                    return _Verdict.WAIT
+        if not rivals and not need_chain:
+            return _Verdict.EMIT
         if not rivals:
             if mine >= 2:
                 return _Verdict.EMIT
@@ -225,12 +234,14 @@ class GloveFramer:
         lo = max(self._emitted_end, a - BURST_SIZE + 1) - self._base
         if self._timed and (silence_before or anchored_lock):
             # The next silence ends a run of whole bursts when no byte was lost
-            # or added since this (anchored) start: the run is then in phase.
+            # or added since this (anchored) start: if every burst of the run
+            # verifies, the run is in phase.
             horizon = min(n, i + self._run_horizon)
             nxt = self._bnd.find(_SILENCE, i + 1, horizon)
             if nxt >= 0:
-                if (nxt - i) % BURST_SIZE == 0:
-                    return _Verdict.EMIT
+                whole = (nxt - i) % BURST_SIZE == 0
+                if whole and all(self._valid(k) for k in range(i, nxt, BURST_SIZE)):
+                    return _Verdict.EMIT  # the run tiles exactly into verified bursts
                 if not silence_before:
                     # Bytes were lost or added before the next silence and the lock
                     # alone cannot say where: this window may be the shifted one.

@@ -13,13 +13,14 @@ as fast as possible, so a session can be decoded again exactly as it was live.
 from __future__ import annotations
 
 import asyncio
+import importlib
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Final
 
 from hrc.capture import LINKTYPE_USER0, areplay, open_capture
-from hrc.glove.config import BleLinkConfig, GloveSourceConfig, ReplayConfig, SerialLinkConfig
+from hrc.glove.config import GloveSourceConfig, ReplayConfig
 from hrc.glove.framer import GloveFramer
 from hrc.glove.message import GloveFrame
 
@@ -110,17 +111,22 @@ class ReplayGloveSource(GloveSource):
         return {**self._c, **self._framer.counters.as_dict()}
 
 
+# kind -> (module, class), imported on first use as python-can does for its
+# interfaces: those modules import this one, and "ble" brings in bleak.
+_BACKENDS: Final[dict[str, tuple[str, str]]] = {
+    "serial": ("hrc.glove.serial_link", "SerialGloveLink"),
+    "ble": ("hrc.glove.ble_link", "BleGloveLink"),
+}
+
+
 def open_glove_source(config: GloveSourceConfig, on_frame: FrameCallback) -> GloveSource:
     """The source ``config.kind`` names: ``"serial"``, ``"ble"`` or ``"replay"``."""
-    # Imported here: those modules import GloveSource from this one.
-    from hrc.glove.ble_link import BleGloveLink  # noqa: PLC0415
-    from hrc.glove.serial_link import SerialGloveLink  # noqa: PLC0415
-
-    match config:
-        case SerialLinkConfig():
-            return SerialGloveLink(config, on_frame)
-        case BleLinkConfig():
-            return BleGloveLink(config, on_frame)
-        case ReplayConfig():
-            return ReplayGloveSource.from_config(config, on_frame)
-    raise ValueError(f"unknown glove source kind {getattr(config, 'kind', config)!r}")
+    kind = getattr(config, "kind", None)
+    if isinstance(config, ReplayConfig):
+        return ReplayGloveSource.from_config(config, on_frame)
+    if not isinstance(kind, str) or kind not in _BACKENDS:
+        raise ValueError(f"unknown glove source kind {kind!r} (expected serial, ble or replay)")
+    module, name = _BACKENDS[kind]
+    source = getattr(importlib.import_module(module), name)(config, on_frame)
+    assert isinstance(source, GloveSource)
+    return source
