@@ -19,6 +19,7 @@ class BurstPlan:
     """What happens to one message's burst on the way to the host."""
 
     pressures: tuple[int, ...]
+    # Fields are lists so that a plan equals a fresh ``BurstPlan(p)`` when clean.
     #: Indices (0..11) of bytes lost from this burst.
     lost: Sequence[int] = ()
     #: (index, xor mask) bit flips.
@@ -32,6 +33,7 @@ class BurstPlan:
     intact: bool = field(init=False)
 
     def __post_init__(self) -> None:
+        self.lost, self.flips, self.splits = list(self.lost), list(self.flips), list(self.splits)
         self.intact = not self.lost and not self.flips
 
 

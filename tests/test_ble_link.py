@@ -23,6 +23,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from hrc.errors import TransportError
 from hrc.glove.ble_link import BleGloveLink, BleMessageDecoder
 from hrc.glove.config import BleLinkConfig
 from hrc.glove.message import GloveFrame, encode_burst
@@ -167,6 +168,18 @@ def test_run_counts_failed_connections_and_stops_promptly() -> None:
     assert not link.connected
 
 
+def test_run_gives_up_after_the_configured_time() -> None:
+    async def main() -> None:
+        link = BleGloveLink(
+            config(scan_timeout_s=0.1, backoff_initial_s=0.05, give_up_after_s=0.3),
+            lambda f: None,
+        )
+        with pytest.raises(TransportError, match=r"no connection for 0\.3 s"):
+            await link.run()
+
+    asyncio.run(asyncio.wait_for(main(), 10.0))
+
+
 def test_importing_never_needs_bleak() -> None:
     code = (
         "import sys\n"
@@ -185,6 +198,7 @@ def test_importing_never_needs_bleak() -> None:
         {"scan_timeout_s": 0.0},
         {"service_uuid": ""},
         {"backoff_initial_s": 3.0},
+        {"give_up_after_s": -1.0},
     ],
 )
 def test_config_validation(kwargs: dict[str, Any]) -> None:

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import contextlib
 import socket
 import struct
 
@@ -32,10 +33,8 @@ def test_udp_checksum_matches_a_known_packet() -> None:
 
 @given(st.binary(max_size=80))
 def test_garbage_raises_capture_error_only(blob: bytes) -> None:
-    try:
+    with contextlib.suppress(CaptureError):
         parse_udp(blob)
-    except CaptureError:
-        pass
 
 
 def test_not_udp() -> None:

@@ -23,7 +23,9 @@ P = tuple[int, int, int, int, int]
 MSGS: list[P] = [(10, 20, 30, 40, 50), (11, 21, 31, 41, 51), (0, 255, 0, 255, 0), (255, 1, 2, 3, 4)]
 
 
-def feed_all(reads: Reads, *, timed: bool = True, framer: GloveFramer | None = None) -> list[GloveFrame]:
+def feed_all(
+    reads: Reads, *, timed: bool = True, framer: GloveFramer | None = None
+) -> list[GloveFrame]:
     f = framer or GloveFramer()
     out: list[GloveFrame] = []
     for t, data in reads:
@@ -82,7 +84,9 @@ def test_frame_time_is_the_read_that_completed_it() -> None:
 # -- garbage ----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("garbage", [b"\x00", b"\xff", b"\xff\xff\xff", bytes(range(250, 256)), b"1\xff\x02"])
+@pytest.mark.parametrize(
+    "garbage", [b"\x00", b"\xff", b"\xff\xff\xff", bytes(range(250, 256)), b"1\xff\x02"]
+)
 def test_garbage_before_between_and_after(garbage: bytes) -> None:
     plans = [BurstPlan((5, 5, 5, 5, 5), garbage_after=garbage)] + [
         BurstPlan(m, garbage_after=garbage) for m in MSGS
@@ -129,7 +133,13 @@ def test_every_pressure_value_including_255_on_every_finger() -> None:
 
 @pytest.mark.parametrize(
     "static",
-    [(255, 255, 255, 255, 255), (255, 0, 0, 0, 0), (0, 0, 0, 0, 255), (255, 7, 255, 7, 255), (0, 0, 0, 0, 0)],
+    [
+        (255, 255, 255, 255, 255),
+        (255, 0, 0, 0, 0),
+        (0, 0, 0, 0, 255),
+        (255, 7, 255, 7, 255),
+        (0, 0, 0, 0, 0),
+    ],
 )
 def test_static_hand_with_255_timed(static: P) -> None:
     reads = clean_reads([static] * 50)
@@ -160,7 +170,7 @@ def test_untimed_ambiguity_is_real_and_timing_resolves_it() -> None:
     reads_y, _ = build_reads([BurstPlan(y, lost=[1])] + [BurstPlan(y) for _ in range(20)])
     bytes_x = b"".join(d for _, d in reads_x)
     bytes_y = b"".join(d for _, d in reads_y)
-    assert bytes_y[: len(bytes_x) - 1] == bytes_x[: len(bytes_x) - 1][:-0 or None][: len(bytes_y)][
+    assert bytes_y[: len(bytes_x) - 1] == bytes_x[: len(bytes_x) - 1][: -0 or None][: len(bytes_y)][
         : len(bytes_x) - 1
     ] or bytes_y.startswith(bytes_x[:-1])
     assert set(values(feed_all(reads_x))) == {x}
@@ -171,7 +181,9 @@ def test_untimed_ambiguity_is_real_and_timing_resolves_it() -> None:
 
 
 @pytest.mark.parametrize("lost", range(BURST_SIZE))
-@pytest.mark.parametrize("p", [(255, 1, 2, 3, 4), (1, 2, 3, 4, 255), (255, 255, 9, 255, 255), (9, 8, 7, 6, 5)])
+@pytest.mark.parametrize(
+    "p", [(255, 1, 2, 3, 4), (1, 2, 3, 4, 255), (255, 255, 9, 255, 255), (9, 8, 7, 6, 5)]
+)
 def test_one_lost_byte_loses_that_message_only(lost: int, p: P) -> None:
     msgs = [p] * 4 + [(30, 31, 32, 33, 34)] + [p] * 4
     plans = [BurstPlan(m) for m in msgs]
@@ -244,7 +256,9 @@ def faulty_plan(draw: st.DrawFn, p: P) -> BurstPlan:
     splits = draw(st.lists(st.integers(1, BURST_SIZE - 1), max_size=3))
     stall = draw(st.sampled_from([0.0] * 8 + [0.006, 0.03, 0.06]))
     garbage = draw(st.sampled_from([b""] * 6 + [b"\xff", b"\x00\xff", b"\xff\xff\x05"]))
-    return BurstPlan(p, lost=lost, flips=flips, splits=splits, stall_after_s=stall, garbage_after=garbage)
+    return BurstPlan(
+        p, lost=lost, flips=flips, splits=splits, stall_after_s=stall, garbage_after=garbage
+    )
 
 
 def _sent_within(frame_t: float, sent: list[float], msgs: list[P], horizon: float = 0.2) -> set[P]:
@@ -253,9 +267,11 @@ def _sent_within(frame_t: float, sent: list[float], msgs: list[P], horizon: floa
 
 @settings(suppress_health_check=[HealthCheck.too_slow])
 @given(st.data(), st.lists(message, min_size=1, max_size=40), st.integers(0, BURST_SIZE - 1))
-def test_property_never_a_frame_that_was_not_sent(data: st.DataObject, msgs: list[P], start: int) -> None:
+def test_property_never_a_frame_that_was_not_sent(
+    data: st.DataObject, msgs: list[P], start: int
+) -> None:
     plans = [data.draw(faulty_plan(m)) for m in msgs]
-    note(f"faults: {[(k, p) for k, p in enumerate(plans) if p.lost or p.flips or p.splits or p.garbage_after or p.stall_after_s]}")
+    note(f"faults: {[(k, p) for k, p in enumerate(plans) if p != BurstPlan(p.pressures)]}")
     reads, sent = build_reads(plans)
     t0, d0 = reads[0]
     reads[0] = (t0, d0[start:])
@@ -266,8 +282,13 @@ def test_property_never_a_frame_that_was_not_sent(data: st.DataObject, msgs: lis
 
 @settings()
 @given(st.lists(message, min_size=1, max_size=40), st.data())
-def test_property_clean_input_any_chunking_every_message_once(msgs: list[P], data: st.DataObject) -> None:
-    plans = [BurstPlan(m, splits=data.draw(st.lists(st.integers(1, BURST_SIZE - 1), max_size=4))) for m in msgs]
+def test_property_clean_input_any_chunking_every_message_once(
+    msgs: list[P], data: st.DataObject
+) -> None:
+    plans = [
+        BurstPlan(m, splits=data.draw(st.lists(st.integers(1, BURST_SIZE - 1), max_size=4)))
+        for m in msgs
+    ]
     reads, _ = build_reads(plans)
     assert values(feed_all(reads)) == msgs
     # Without timing: any chunking of the same bytes, ending on a message with no
@@ -328,7 +349,9 @@ def test_mild_faults_zero_false_frames_and_recall_99(seed: int) -> None:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_harsh_faults_zero_false_frames_and_recall_95(seed: int) -> None:
-    link = simulate_link(_realistic(1500, seed), faults=LinkFaults.harsh(), seed=seed, start_offset=seed)
+    link = simulate_link(
+        _realistic(1500, seed), faults=LinkFaults.harsh(), seed=seed, start_offset=seed
+    )
     false, recall = _score(link)
     assert false == 0
     assert recall >= 0.95

@@ -32,7 +32,14 @@ LAYERS: dict[str, int] = {
     "hrc.train": 3,
     "hrc.cli": 4,
 }
-HUMAN_SIDE = ("hrc.wire", "hrc.capture", "hrc.glove", "hrc.human", "hrc.cli.human", "hrc.demo_glove")
+HUMAN_SIDE = (
+    "hrc.wire",
+    "hrc.capture",
+    "hrc.glove",
+    "hrc.human",
+    "hrc.cli.human",
+    "hrc.demo_glove",
+)
 
 
 def module_name(path: Path) -> str:
@@ -66,7 +73,9 @@ MODULES = {module_name(p): imports(p) for p in sorted(ROOT.rglob("*.py"))}
 def test_no_upward_imports(mod: str) -> None:
     for imp in MODULES[mod]:
         if imp == "hrc" or imp.startswith("hrc."):
-            assert layer(imp) <= layer(mod), f"{mod} (layer {layer(mod)}) imports {imp} (layer {layer(imp)})"
+            assert layer(imp) <= layer(mod), (
+                f"{mod} (layer {layer(mod)}) imports {imp} (layer {layer(imp)})"
+            )
 
 
 def test_no_import_cycles() -> None:

@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 
 from hrc.capture import LINKTYPE_USER0, PcapReader
+from hrc.errors import TransportError
 from hrc.glove.config import SerialLinkConfig
 from hrc.glove.emulator import GloveEmulator
 from hrc.glove.link_model import LinkFaults
@@ -177,6 +178,19 @@ def test_open_failures_back_off_and_stop_is_prompt(tmp_path: Path) -> None:
     assert not link.connected
 
 
+def test_gives_up_after_the_configured_time(tmp_path: Path) -> None:
+    async def main() -> None:
+        port = str(tmp_path / "absent")
+        link = SerialGloveLink(SerialLinkConfig(port, give_up_after_s=0.2), lambda f: None)
+        t = time.monotonic()
+        with pytest.raises(TransportError, match=r"no connection for 0\.2 s: .*absent"):
+            await link.run()
+        assert 0.2 <= time.monotonic() - t < 1.5
+        assert link.counters["open_failures"] >= 2
+
+    run(main())
+
+
 def test_an_on_frame_error_ends_run() -> None:
     def on_frame(frame: GloveFrame) -> None:
         raise RuntimeError("consumer broke")
@@ -212,6 +226,7 @@ def test_run_twice_is_refused(tmp_path: Path) -> None:
         {"port": "/dev/x", "baudrate": 0},
         {"port": "/dev/x", "backoff_initial_s": 0.0},
         {"port": "/dev/x", "backoff_initial_s": 2.0, "backoff_max_s": 1.0},
+        {"port": "/dev/x", "give_up_after_s": 0.0},
     ],
 )
 def test_config_validation(kwargs: dict[str, Any]) -> None:

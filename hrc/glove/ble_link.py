@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 from hrc.glove.config import BleLinkConfig
 from hrc.glove.message import HEADER, MESSAGE_SIZE, GloveFrame
-from hrc.glove.source import FrameCallback, GloveSource, sleep_unless_set
+from hrc.glove.source import FrameCallback, GloveSource, Reconnect
 
 if TYPE_CHECKING:
     from bleak import BleakClient
@@ -125,20 +125,22 @@ class BleGloveLink(GloveSource):
             self._on_frame(frame)
 
     async def run(self) -> None:
-        """Stream until ``stop()``, reconnecting with backoff."""
+        """Stream until ``stop()``, reconnecting with backoff (``TransportError``
+        once ``give_up_after_s`` passes without a connection)."""
         if self._running:
             raise RuntimeError("run() is already running")
         self._running = True
         cfg = self.config
-        backoff = cfg.backoff_initial_s
+        retry = Reconnect(cfg.backoff_initial_s, cfg.backoff_max_s, cfg.give_up_after_s)
         try:
             while not self._stopping.is_set():
                 if await self._session():
-                    backoff = cfg.backoff_initial_s
+                    retry.succeeded()
+                elif not self._stopping.is_set():
+                    retry.failed(f"{cfg.address or cfg.name}: {self.last_error}")
                 if self._stopping.is_set():
                     break
-                await sleep_unless_set(self._stopping, backoff)
-                backoff = min(2 * backoff, cfg.backoff_max_s)
+                await retry.wait(self._stopping)
         finally:
             self._running = False
 

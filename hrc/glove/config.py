@@ -14,11 +14,13 @@ from typing import Literal
 from hrc.glove.message import BAUD, NOMINAL_PERIOD_S
 
 
-def _check_backoff(initial_s: float, max_s: float) -> None:
+def _check_backoff(initial_s: float, max_s: float, give_up_after_s: float | None) -> None:
     if not (0 < initial_s <= max_s and math.isfinite(max_s)):
         raise ValueError(
             f"backoff needs 0 < initial <= max < inf, got initial={initial_s} max={max_s}"
         )
+    if give_up_after_s is not None and not give_up_after_s > 0:
+        raise ValueError(f"give_up_after_s must be positive or None, got {give_up_after_s}")
 
 
 def _check_probability(name: str, p: float) -> None:
@@ -32,8 +34,10 @@ class SerialLinkConfig:
 
     Reconnection retries start after ``backoff_initial_s`` and double up to
     ``backoff_max_s``: with the 1 s cap a replugged device streams again within
-    about a second. ``capture_path`` (optional) records every read as a pcap
-    record of link type 147 (docs/captures.md).
+    about a second. With ``give_up_after_s``, ``run()`` raises ``TransportError``
+    once the port has been unusable that long (default: retry forever).
+    ``capture_path`` (optional) records every read as a pcap record of link
+    type 147 (docs/captures.md).
     """
 
     port: str
@@ -41,6 +45,7 @@ class SerialLinkConfig:
     baudrate: int = BAUD
     backoff_initial_s: float = 0.05
     backoff_max_s: float = 1.0
+    give_up_after_s: float | None = None
     capture_path: str | None = None
 
     def __post_init__(self) -> None:
@@ -48,7 +53,7 @@ class SerialLinkConfig:
             raise ValueError("serial port must not be empty")
         if self.baudrate <= 0:
             raise ValueError(f"baudrate must be positive, got {self.baudrate}")
-        _check_backoff(self.backoff_initial_s, self.backoff_max_s)
+        _check_backoff(self.backoff_initial_s, self.backoff_max_s, self.give_up_after_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +62,7 @@ class BleLinkConfig:
 
     Give exactly one of ``address`` and ``name``. Each notification carries one
     message: 12 bytes (doubled, as the serial firmware sends it) when
-    ``duplicated``, else 6.
+    ``duplicated``, else 6. Backoff and ``give_up_after_s`` as for serial.
     """
 
     service_uuid: str
@@ -70,6 +75,7 @@ class BleLinkConfig:
     connect_timeout_s: float = 10.0
     backoff_initial_s: float = 0.25
     backoff_max_s: float = 2.0
+    give_up_after_s: float | None = None
 
     def __post_init__(self) -> None:
         if (self.address is None) == (self.name is None):
@@ -78,7 +84,7 @@ class BleLinkConfig:
             raise ValueError("service_uuid and characteristic_uuid must not be empty")
         if self.scan_timeout_s <= 0 or self.connect_timeout_s <= 0:
             raise ValueError("scan and connect timeouts must be positive")
-        _check_backoff(self.backoff_initial_s, self.backoff_max_s)
+        _check_backoff(self.backoff_initial_s, self.backoff_max_s, self.give_up_after_s)
 
 
 @dataclass(frozen=True, slots=True)

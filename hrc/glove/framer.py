@@ -24,6 +24,7 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import enum
+from array import array
 from dataclasses import dataclass
 from typing import Final
 
@@ -66,6 +67,7 @@ class GloveFramer:
         self,
         *,
         silence_s: float = 0.004,
+        burst_span_s: float = 0.003,
         period_s: float = NOMINAL_PERIOD_S,
         max_projected_misses: int = 8,
         hold_bursts: int = 64,
@@ -73,6 +75,7 @@ class GloveFramer:
         if not 0 < silence_s < period_s:
             raise ValueError("silence_s must be positive and shorter than the period")
         self.silence_s = silence_s
+        self.burst_span_s = burst_span_s
         self.period_s = period_s
         self.max_projected_misses = max_projected_misses
         # How far to look for the silence that ends a run of whole bursts.
@@ -86,6 +89,7 @@ class GloveFramer:
         """Forget the stream (e.g. after reopening the device); counters stay."""
         self._buf = bytearray()
         self._bnd = bytearray()  # _SILENCE/_STALL on the first byte of a read after a gap
+        self._bt = array("d")  # per byte: when its read returned (timed input)
         self._base = 0  # absolute index of _buf[0]
         self._pos = 0  # absolute index of the next candidate start
         self._emitted_end = 0  # absolute end of the last emitted frame
@@ -117,6 +121,9 @@ class GloveFramer:
                     boundary = _SILENCE if len(data) <= BURST_SIZE else _STALL
                 self._last_t = t
             self._buf += data
+            # Untimed reads (never mixed in practice) keep the arrays aligned.
+            t_read = t if t is not None else (self._last_t or 0.0)
+            self._bt.extend(array("d", (t_read,)) * len(data))
             self._bnd.append(boundary)
             self._bnd += bytes(len(data) - 1)
             self._read_ends.append(self._base + len(self._buf))
@@ -138,7 +145,13 @@ class GloveFramer:
             return False
         if b[i + 1 : i + MESSAGE_SIZE] != b[i + MESSAGE_SIZE + 1 : i + BURST_SIZE]:
             return False
-        return not (self._timed and any(self._bnd[i + 1 : i + BURST_SIZE]))
+        if not self._timed:
+            return True
+        # A burst never spans a silence or a stall, and takes ~1 ms on the wire.
+        if any(self._bnd[i + 1 : i + BURST_SIZE]):
+            return False
+        bt = self._bt
+        return bt[i + BURST_SIZE - 1] - bt[i] <= self.burst_span_s
 
     def _bytes_valid(self, j: int) -> bool:
         b = self._buf
@@ -239,9 +252,13 @@ class GloveFramer:
             horizon = min(n, i + self._run_horizon)
             nxt = self._bnd.find(_SILENCE, i + 1, horizon)
             if nxt >= 0:
-                whole = (nxt - i) % BURST_SIZE == 0
-                if whole and all(self._valid(k) for k in range(i, nxt, BURST_SIZE)):
-                    return _Verdict.EMIT  # the run tiles exactly into verified bursts
+                if (nxt - i) % BURST_SIZE == 0:
+                    # The run tiles exactly into bursts. A corrupt one among them is
+                    # a flip (a lost byte would have shifted the rest); two could be
+                    # a lost byte and an added one, which a rival would betray.
+                    bad = sum(not self._valid(k) for k in range(i, nxt, BURST_SIZE))
+                    if bad == 0 or (bad == 1 and not self._competitors(i, lo)):
+                        return _Verdict.EMIT
                 if not silence_before:
                     # Bytes were lost or added before the next silence and the lock
                     # alone cannot say where: this window may be the shifted one.
@@ -348,6 +365,7 @@ class GloveFramer:
             return
         del self._buf[:drop]
         del self._bnd[:drop]
+        del self._bt[:drop]
         self._base = keep_from
         k = bisect.bisect_right(self._read_ends, self._base)
         if k:

@@ -35,6 +35,12 @@ class LinkFaults:
         return cls(byte_loss=1e-3, bit_flip=1e-3)
 
     @classmethod
+    def loaded_host(cls) -> LinkFaults:
+        """Mild faults on a busy host: the reader runs 5-30 ms late 5 times a second,
+        merging bursts into one read (what a loaded event loop does)."""
+        return cls(byte_loss=1e-3, bit_flip=1e-3, stall_rate_hz=5.0, stall_s=(0.005, 0.03))
+
+    @classmethod
     def harsh(cls) -> LinkFaults:
         """1% loss, 0.5% flips, stalls and garbage: the recall >= 95% regime."""
         return cls(byte_loss=1e-2, bit_flip=5e-3, stall_rate_hz=1.0, garbage_rate_hz=0.5)

@@ -29,7 +29,7 @@ from hrc.capture import LINKTYPE_USER0, PcapWriter
 from hrc.glove.config import SerialLinkConfig
 from hrc.glove.framer import GloveFramer
 from hrc.glove.message import START_BYTE, GloveFrame
-from hrc.glove.source import FrameCallback, GloveSource, sleep_unless_set
+from hrc.glove.source import FrameCallback, GloveSource, Reconnect
 
 
 class _ReadProtocol(asyncio.Protocol):
@@ -85,24 +85,29 @@ class SerialGloveLink(GloveSource):
             self._transport.close()
 
     async def run(self) -> None:
-        """Stream until ``stop()``; raises what ``on_frame`` raised, if it did."""
+        """Stream until ``stop()``.
+
+        Raises what ``on_frame`` raised, if it did, and ``TransportError`` when
+        ``give_up_after_s`` passes without a connection.
+        """
         if self._running:
             raise RuntimeError("run() is already running")
         self._running = True
         cfg = self.config
         if cfg.capture_path is not None:
             self._writer = PcapWriter(cfg.capture_path, LINKTYPE_USER0)
-        backoff = cfg.backoff_initial_s
+        retry = Reconnect(cfg.backoff_initial_s, cfg.backoff_max_s, cfg.give_up_after_s)
         try:
             while not self._stopping.is_set():
                 if await self._session():
-                    backoff = cfg.backoff_initial_s
+                    retry.succeeded()
+                else:
+                    retry.failed(f"{cfg.port}: {self.last_error}")
                 if self._error is not None:
                     raise self._error
                 if self._stopping.is_set():
                     break
-                await sleep_unless_set(self._stopping, backoff)
-                backoff = min(2 * backoff, cfg.backoff_max_s)
+                await retry.wait(self._stopping)
         finally:
             self._running = False
             if self._writer is not None:

@@ -13,13 +13,16 @@ as fast as possible, so a session can be decoded again exactly as it was live.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import importlib
 import os
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Final
 
 from hrc.capture import LINKTYPE_USER0, areplay, open_capture
+from hrc.errors import TransportError
 from hrc.glove.config import GloveSourceConfig, ReplayConfig
 from hrc.glove.framer import GloveFramer
 from hrc.glove.message import GloveFrame
@@ -30,13 +33,36 @@ FrameCallback = Callable[[GloveFrame], None]
 _YIELD_EVERY: Final = 256
 
 
-async def sleep_unless_set(event: asyncio.Event, seconds: float) -> bool:
-    """Sleep ``seconds`` or until ``event`` is set; True if it was set."""
-    try:
-        await asyncio.wait_for(event.wait(), seconds)
-    except TimeoutError:
-        return False
-    return True
+class Reconnect:
+    """Exponential backoff between connection attempts, and when to give up.
+
+    The delay starts at ``initial_s`` and doubles up to ``max_s``; a connection
+    that was made resets it. ``failed()`` raises ``TransportError`` once there
+    has been no connection for ``give_up_after_s`` (never, with ``None``).
+    """
+
+    def __init__(self, initial_s: float, max_s: float, give_up_after_s: float | None) -> None:
+        self.initial_s = initial_s
+        self.max_s = max_s
+        self.give_up_after_s = give_up_after_s
+        self.delay_s = initial_s
+        self._t_ok = time.monotonic()
+
+    def succeeded(self) -> None:
+        """A connection was made (and has now ended)."""
+        self.delay_s = self.initial_s
+        self._t_ok = time.monotonic()
+
+    def failed(self, what: str) -> None:
+        limit = self.give_up_after_s
+        if limit is not None and time.monotonic() - self._t_ok >= limit:
+            raise TransportError(f"no connection for {limit:g} s: {what}")
+
+    async def wait(self, stopping: asyncio.Event) -> None:
+        """Sleep the current delay (or until ``stopping`` is set), then lengthen it."""
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(stopping.wait(), self.delay_s)
+        self.delay_s = min(2 * self.delay_s, self.max_s)
 
 
 class GloveSource(ABC):
