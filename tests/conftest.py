@@ -7,7 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from hypothesis import settings
+from hypothesis import Phase, settings
 
 IN_CI = os.environ.get("CI", "").lower() == "true"
 
@@ -46,6 +46,8 @@ def samples_dir() -> Path:
 
 # Hypothesis: a quick default for every test run; HYPOTHESIS_PROFILE=thorough for
 # a long search (a benchmark-style run, not part of the test command).
-settings.register_profile("default", max_examples=150, deadline=None)
-settings.register_profile("thorough", max_examples=5000, deadline=None)
+# The "explain" phase can take minutes on a failure; the shrunk example is enough.
+_PHASES = [Phase.explicit, Phase.reuse, Phase.generate, Phase.target, Phase.shrink]
+settings.register_profile("default", max_examples=150, deadline=None, phases=_PHASES)
+settings.register_profile("thorough", max_examples=5000, deadline=None, phases=_PHASES)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))

@@ -270,7 +270,19 @@ def _sent_within(frame_t: float, sent: list[float], msgs: list[P], horizon: floa
 def test_property_never_a_frame_that_was_not_sent(
     data: st.DataObject, msgs: list[P], start: int
 ) -> None:
+    """Lost bytes or added garbage, with flips, splits and stalls, in any combination.
+
+    Excluded are the corruptions that forge an intact-looking stream and so defeat
+    any framer (docs/glove-framing.md): both copies corrupted alike (here one flip
+    per burst), and a lost byte cancelled by an added one where a host stall
+    merged the reads (here losses and garbage never share an example)."""
     plans = [data.draw(faulty_plan(m)) for m in msgs]
+    if data.draw(st.booleans(), label="garbage instead of losses"):
+        for p in plans:
+            p.lost = []
+    else:
+        for p in plans:
+            p.garbage_after = b""
     note(f"faults: {[(k, p) for k, p in enumerate(plans) if p != BurstPlan(p.pressures)]}")
     reads, sent = build_reads(plans)
     t0, d0 = reads[0]

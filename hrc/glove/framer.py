@@ -3,20 +3,23 @@
 Feed it ``(bytes, arrival_time | None)`` as reads return; it yields
 ``GloveFrame``s. A frame is emitted only when both copies of a message agree
 *and* the framer has evidence that the 12 bytes are one burst in the right
-phase. Evidence, strongest first (docs/glove-framing.md has the reasoning):
+phase (docs/glove-framing.md has the reasoning and the measurements):
 
 * **silence**: a read that follows >= ``silence_s`` without bytes, and is no
-  bigger than a burst, starts a burst. A burst never spans such a silence.
+  bigger than a burst, starts a burst. No burst spans a silence or a host
+  stall, or takes longer than ``burst_span_s`` to arrive.
 * **lock**: after a verified burst the next one is expected exactly 12 bytes
   later (or a whole number of bursts later, after corrupt ones).
+* **run**: the next silence comes a whole number of bursts after an anchored
+  start and the bursts in between verify: no byte was lost or added.
 * **chain**: a verified burst followed by another verified burst, with no
   overlapping verified window that decodes to different values.
 
-Silence + lock emits at once; silence before and after (a gap-delimited burst)
-re-anchors the phase; lock alone or a chain alone needs lookahead so that any
-overlapping competitor is visible before deciding. A window that could be the
-wrong phase (255 is legal payload, so shifted windows can verify) is rejected,
-never guessed: zero false frames is the requirement, recall comes second.
+Silence + lock emits at once; the other combinations wait for the lookahead
+that makes every overlapping rival visible. With timing, a window that a rival
+phase could explain is refused, never guessed: zero false frames is the
+requirement, recall comes second. Without timing (raw dumps) the phase whose run
+of bursts outlasts its rivals wins, and ties are refused.
 """
 
 from __future__ import annotations
@@ -257,7 +260,10 @@ class GloveFramer:
                     # a flip (a lost byte would have shifted the rest); two could be
                     # a lost byte and an added one, which a rival would betray.
                     bad = sum(not self._valid(k) for k in range(i, nxt, BURST_SIZE))
-                    if bad == 0 or (bad == 1 and not self._competitors(i, lo)):
+                    # Bytes skipped since the last frame may hide a lost byte that a
+                    # later added one cancels out: then a rival must not exist.
+                    direct = silence_before or a == self._emitted_end
+                    if (bad == 0 and direct) or (bad <= 1 and not self._competitors(i, lo)):
                         return _Verdict.EMIT
                 if not silence_before:
                     # Bytes were lost or added before the next silence and the lock
