@@ -48,6 +48,8 @@ class Row:
     cpu_us_per_read: dict[str, float]
     frames: int
     false_frames: int
+    #: Frames of bursts corrupted identically in both copies: no framer can tell.
+    forged_frames: int
     duplicates: int
     recall: float
     latency_ms: dict[str, float]
@@ -131,6 +133,7 @@ def run_decoder(name: str, make: Callable[[], _Decoder], ds: Dataset, timed: boo
         cpu_us_per_read={k: v * 1e6 if k != "n" else v for k, v in summary(cpu).items()},
         frames=s.frames,
         false_frames=s.false_frames,
+        forged_frames=s.forged_frames,
         duplicates=s.duplicates,
         recall=s.recall,
         latency_ms=summary(lat_ms),
@@ -150,7 +153,8 @@ def run(seconds: float = 60.0, seed: int = 1, captures: Sequence[Path] = ()) -> 
 
 def format_table(rows: Sequence[Row]) -> str:
     head = (
-        f"{'dataset':34} {'decoder':18} {'MB/s':>7} {'frames':>7} {'false':>6} {'dup':>5} "
+        f"{'dataset':34} {'decoder':18} {'MB/s':>7} {'frames':>7} {'false':>6} {'forged':>6} "
+        f"{'dup':>5} "
         f"{'recall':>7} {'lat p50':>8} {'p99':>7} {'max':>7}  (ms)"
     )
     lines = [head, "-" * len(head)]
@@ -158,7 +162,7 @@ def format_table(rows: Sequence[Row]) -> str:
         lat = r.latency_ms
         lines.append(
             f"{r.dataset[:34]:34} {r.decoder:18} {r.mb_per_s:7.2f} {r.frames:7d} "
-            f"{r.false_frames:6d} {r.duplicates:5d} {r.recall:7.2%} "
+            f"{r.false_frames:6d} {r.forged_frames:6d} {r.duplicates:5d} {r.recall:7.2%} "
             f"{lat['p50']:8.2f} {lat['p99']:7.2f} {lat['max']:7.2f}"
         )
     by = {(r.dataset, r.decoder): r for r in rows}

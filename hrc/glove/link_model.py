@@ -53,6 +53,9 @@ class SentMessage:
     pressures: Pressures
     #: False when a byte of either copy was lost or corrupted, or the capture began inside it.
     intact: bool
+    #: When corruption hit both copies alike, the values the burst still verifies as:
+    #: a forgery no framer can detect (docs/glove-framing.md).
+    forged: Pressures | None = None
 
 
 @dataclass(slots=True)
@@ -115,28 +118,41 @@ def simulate_link(
     wire.sort(key=lambda x: x[0])
 
     faulty: list[tuple[float, int]] = []
+    received: dict[int, list[int]] = {}  # what arrived of each damaged message
+    lost: set[int] = set()
     for i, (ta, b, k) in enumerate(wire):
-        if i < start_offset:
+        if i < start_offset or rng.random() < faults.byte_loss:
             if k >= 0:
                 damaged.add(k)
-            continue
-        if rng.random() < faults.byte_loss:
-            if k >= 0:
-                damaged.add(k)
+                lost.add(k)
             continue
         if rng.random() < faults.bit_flip:
-            faulty.append((ta, b ^ (1 << rng.randrange(8))))
+            b ^= 1 << rng.randrange(8)  # noqa: PLW2901 - the corrupted byte goes on
             if k >= 0:
                 damaged.add(k)
-        else:
-            faulty.append((ta, b))
+        if k >= 0:
+            received.setdefault(k, []).append(b)
+        faulty.append((ta, b))
 
     reads = _host_reads(faulty, rng, faults, read_latency_s)
     messages = [
-        SentMessage(k, sent_times[k], tuple(p), k not in damaged)  # type: ignore[arg-type]
+        SentMessage(
+            k,
+            sent_times[k],
+            tuple(p),  # type: ignore[arg-type]
+            k not in damaged,
+            _forged(received.get(k, [])) if k in damaged and k not in lost else None,
+        )
         for k, p in enumerate(pressures)
     ]
     return SimulatedLink(reads=reads, messages=messages)
+
+
+def _forged(burst: list[int]) -> Pressures | None:
+    """The values a corrupted burst still verifies as (both copies hit alike)."""
+    if len(burst) == BURST_SIZE and burst[0] == burst[6] == 0xFF and burst[1:6] == burst[7:12]:
+        return (burst[1], burst[2], burst[3], burst[4], burst[5])
+    return None
 
 
 def _next_event(rng: random.Random, t: float, rate_hz: float) -> float:

@@ -24,6 +24,8 @@ class Score:
     false_frames: int
     #: True values emitted more often than sent (a message framed twice).
     duplicates: int
+    #: Frames of bursts the link corrupted identically in both copies (undetectable).
+    forged_frames: int = 0
 
     @property
     def recall(self) -> float:
@@ -40,12 +42,16 @@ def score_frames(
     sent_t = [m.t_sent for m in messages]
     pairs: list[tuple[int, int]] = []
     false_frames = 0
+    forged = 0
     for i, (p, t) in enumerate(frames):
         lo = bisect.bisect_left(sent_t, t - horizon_s)
         hi = bisect.bisect_right(sent_t, t)
         ks = [k for k in range(lo, hi) if messages[k].pressures == tuple(p)]
         if not ks:
-            false_frames += 1
+            if any(messages[k].forged == tuple(p) for k in range(lo, hi)):
+                forged += 1
+            else:
+                false_frames += 1
         # Align against intact messages only: a damaged one cannot be framed, and
         # letting it match would shift a static run's alignment by one.
         ks = [k for k in ks if messages[k].intact]
@@ -54,8 +60,8 @@ def score_frames(
     matched = _longest_chain(pairs)
     matched_intact = len(matched)
     intact = sum(1 for m in messages if m.intact)
-    duplicates = len(frames) - false_frames - len(matched)
-    return Score(len(frames), intact, matched_intact, false_frames, max(0, duplicates))
+    duplicates = len(frames) - false_frames - forged - len(matched)
+    return Score(len(frames), intact, matched_intact, false_frames, max(0, duplicates), forged)
 
 
 def _longest_chain(pairs: list[tuple[int, int]]) -> list[int]:
