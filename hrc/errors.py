@@ -31,3 +31,18 @@ class CaptureError(DecodeError):
 
 class TransportError(HrcError):
     """A device or socket that cannot be opened or went away."""
+
+
+class ConfigError(HrcError):
+    """A configuration that cannot be used: unreadable, malformed or impossible.
+
+    The message names the file (``source``) and the dotted key, for example
+    ``daemons/human.toml: glove.backoff_max_s: must be >= backoff_initial_s``,
+    so an operator can fix it without reading a traceback.
+    """
+
+    def __init__(self, problem: str, *, source: str = "", key: str = "") -> None:
+        self.problem = problem
+        self.source = source
+        self.key = key
+        super().__init__(": ".join(p for p in (source, key, problem) if p))

@@ -274,12 +274,12 @@ def test_property_never_a_frame_that_was_not_sent(
 
     Excluded are the corruptions that forge an intact-looking stream and so defeat
     any framer (docs/glove-framing.md): both copies corrupted alike (here one flip
-    per burst), and a lost byte cancelled by an added one where a host stall
-    merged the reads (here losses and garbage never share an example)."""
+    per burst), and an added byte next to a lost or flipped one where a host stall
+    merged the reads (here garbage never shares an example with losses or flips)."""
     plans = [data.draw(faulty_plan(m)) for m in msgs]
-    if data.draw(st.booleans(), label="garbage instead of losses"):
+    if data.draw(st.booleans(), label="garbage instead of losses and flips"):
         for p in plans:
-            p.lost = []
+            p.lost, p.flips, p.intact = [], [], True
     else:
         for p in plans:
             p.garbage_after = b""

@@ -25,6 +25,13 @@ LAYERS: dict[str, int] = {
     "hrc.glove.config": 1,
     "hrc.glove.script": 1,
     "hrc.glove": 2,
+    "hrc.settings": 1,
+    "hrc.mocap": 2,
+    "hrc.mocap.sample": 1,
+    "hrc.mocap.record": 1,
+    "hrc.mocap.table": 1,
+    "hrc.mocap.occlusion": 1,
+    "hrc.mocap.config": 1,
     "hrc.bench": 3,
     "hrc.demo_glove": 3,
     "hrc.human": 3,
@@ -33,6 +40,8 @@ LAYERS: dict[str, int] = {
     "hrc.cli": 4,
 }
 HUMAN_SIDE = (
+    "hrc.mocap",
+    "hrc.settings",
     "hrc.wire",
     "hrc.capture",
     "hrc.glove",

@@ -308,7 +308,7 @@ def test_frame_round_trip(frame: FrameDatagram) -> None:
 
 # Short text keeps generated bodies under the 1024-byte limit most of the time.
 text = st.text(max_size=24)
-numbers = st.floats(allow_nan=False)
+numbers = st.floats(allow_nan=False, allow_infinity=False)
 scalars = st.one_of(st.integers(-(2**63), 2**64 - 1), numbers, text, st.booleans())
 messages = st.one_of(
     st.builds(Subscribe, lease_ms=u64, name=text),

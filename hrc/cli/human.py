@@ -62,6 +62,47 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from hrc.human.config import load_human_config  # noqa: PLC0415
+    from hrc.human.daemon import HumanDaemon  # noqa: PLC0415
+
+    config = load_human_config(args.config)
+    daemon = HumanDaemon(config, capture_path=args.capture)
+    asyncio.run(daemon.run())
+    return 0
+
+
+def _cmd_check_config(args: argparse.Namespace) -> int:
+    from hrc.human.config import describe, load_human_config  # noqa: PLC0415
+
+    print(describe(load_human_config(args.config)))
+    return 0
+
+
+def _cmd_status(args: argparse.Namespace) -> int:
+    from hrc.human.status_client import query_status  # noqa: PLC0415
+
+    host, port = args.host, args.port
+    if args.config:
+        from hrc.human.config import load_human_config  # noqa: PLC0415
+
+        net = load_human_config(args.config).network
+        host, port = net.bind_host, net.bind_port
+    st = asyncio.run(query_status(host, port, timeout_s=args.timeout))
+    print_json({"uptime_s": st.uptime_s, **st.counters})
+    return 0
+
+
+def _cmd_bench_daemon(args: argparse.Namespace) -> int:
+    from hrc.bench import daemon  # noqa: PLC0415
+
+    rows = daemon.run(seconds=args.seconds)
+    print(daemon.format_table(rows))
+    if args.json:
+        Path(args.json).write_text(daemon.to_json(rows) + "\n", encoding="utf-8")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from hrc.demo_glove import run_demo  # noqa: PLC0415
 
@@ -100,6 +141,27 @@ def build_parser() -> argparse.ArgumentParser:
     bf.add_argument("--capture", action="append", default=[], help="capture with NAME.truth.json")
     bf.add_argument("--json", help="write the results as JSON here")
     bf.set_defaults(func=_cmd_bench)
+
+    r = sub.add_parser("run", help="run the human-side daemon")
+    r.add_argument("--config", required=True, help="daemon configuration (daemons/human.toml)")
+    r.add_argument("--capture", help="record glove reads, mocap frames and datagrams (pcapng)")
+    r.set_defaults(func=_cmd_run)
+
+    cc = sub.add_parser("check-config", help="validate a configuration and print it")
+    cc.add_argument("--config", required=True)
+    cc.set_defaults(func=_cmd_check_config)
+
+    st = sub.add_parser("status", help="ask a running daemon for its counters (CONTROL status)")
+    st.add_argument("--config", help="read the daemon's address from its configuration")
+    st.add_argument("--host", default="127.0.0.1")
+    st.add_argument("--port", type=int, default=47700)
+    st.add_argument("--timeout", type=float, default=1.0)
+    st.set_defaults(func=_cmd_status)
+
+    bd = bsub.add_parser("daemon", help="glove read -> datagram sent: hrc-human vs the thesis loop")
+    bd.add_argument("--seconds", type=float, default=20.0)
+    bd.add_argument("--json", help="write the results as JSON here")
+    bd.set_defaults(func=_cmd_bench_daemon)
 
     m = sub.add_parser("demo", help="emulated glove -> serial -> framer -> UDP FRAMEs on loopback")
     m.add_argument("--seconds", type=float, default=5.0)

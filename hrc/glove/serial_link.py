@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Callable
 
 import serial_asyncio_fast
 
@@ -56,9 +57,17 @@ class _ReadProtocol(asyncio.Protocol):
 class SerialGloveLink(GloveSource):
     """A serial glove with reconnection and optional capture (module docstring)."""
 
-    def __init__(self, config: SerialLinkConfig, on_frame: FrameCallback) -> None:
+    def __init__(
+        self,
+        config: SerialLinkConfig,
+        on_frame: FrameCallback,
+        *,
+        on_read: Callable[[int, bytes], None] | None = None,
+    ) -> None:
         self.config = config
         self._on_frame = on_frame
+        # Sees every read (monotonic ns, bytes) before the framer: session captures.
+        self._on_read_hook = on_read
         self._framer = GloveFramer()
         self._stopping = asyncio.Event()
         self._transport: asyncio.Transport | None = None
@@ -156,6 +165,8 @@ class SerialGloveLink(GloveSource):
         self._c["bytes"] += len(data)
         if self._writer is not None:
             self._writer.write((self._epoch_ns + t_ns, data))
+        if self._on_read_hook is not None:
+            self._on_read_hook(t_ns, data)
         self._deliver(self._framer.feed(data, t_ns / 1e9))
 
     def _deliver(self, frames: list[GloveFrame]) -> None:

@@ -142,7 +142,10 @@ def encode_control(dgram: ControlDatagram, trailer: Trailer = CRC32) -> bytes:
     msg = dgram.message
     body_map: dict[str, Any] = {"type": msg.TYPE}
     for f in dataclasses.fields(msg):
-        body_map[f.name] = _to_wire(getattr(msg, f.name))
+        value = getattr(msg, f.name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{msg.TYPE}.{f.name} must be finite")
+        body_map[f.name] = _to_wire(value)
     try:
         body: bytes = msgpack.packb(body_map, use_bin_type=True)
     except (OverflowError, TypeError, ValueError) as exc:
