@@ -102,9 +102,9 @@ def test_bench_framing_runs_and_beats_the_baseline(tmp_path: Path) -> None:
     assert data["benchmark"] == "glove-framing" and len(data["rows"]) == len(rows)
 
 
-def test_demo_end_to_end_over_a_pty_and_udp() -> None:
+def test_demo_end_to_end_pty_glove_sim_hand_daemon_udp() -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "hrc.cli.human", "demo", "--seconds", "1.5", "--every", "50"],
+        [sys.executable, "-m", "hrc.cli.human", "demo", "--seconds", "2", "--every", "50"],
         capture_output=True,
         text=True,
         timeout=60,
@@ -112,7 +112,7 @@ def test_demo_end_to_end_over_a_pty_and_udp() -> None:
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "demo: OK" in proc.stdout
-    assert "0 undecodable, 0 with values the glove never sent" in proc.stdout
+    assert "0 sequence gaps, 0 undecodable, 0 with pressures the glove never sent" in proc.stdout
 
 
 def test_listen_prints_datagrams(capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,13 +11,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hrc.human.config import load_human_config
-from hrc.mocap.sim import GestureSchedule
 
 from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, LINKTYPE_USER1, open_capture
 from hrc.capture.ipv4 import parse_udp
+from hrc.human.config import load_human_config
 from hrc.human.daemon import HumanDaemon
 from hrc.human.status_client import query_status
+from hrc.mocap.sim import GestureSchedule
 from hrc.wire import (
     ControlDatagram,
     FrameDatagram,

@@ -33,7 +33,7 @@ LAYERS: dict[str, int] = {
     "hrc.mocap.occlusion": 1,
     "hrc.mocap.config": 1,
     "hrc.bench": 3,
-    "hrc.demo_glove": 3,
+    "hrc.demo_human": 3,
     "hrc.human": 3,
     "hrc.robot": 3,
     "hrc.train": 3,
@@ -47,7 +47,7 @@ HUMAN_SIDE = (
     "hrc.glove",
     "hrc.human",
     "hrc.cli.human",
-    "hrc.demo_glove",
+    "hrc.demo_human",
 )
 
 

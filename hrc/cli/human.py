@@ -85,11 +85,21 @@ def _cmd_status(args: argparse.Namespace) -> int:
     host, port = args.host, args.port
     if args.config:
         from hrc.human.config import load_human_config  # noqa: PLC0415
+        from hrc.human.status_client import status_address  # noqa: PLC0415
 
-        net = load_human_config(args.config).network
-        host, port = net.bind_host, net.bind_port
+        host, port = status_address(load_human_config(args.config).network)
     st = asyncio.run(query_status(host, port, timeout_s=args.timeout))
     print_json({"uptime_s": st.uptime_s, **st.counters})
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from hrc.human.calibrate import calibrate  # noqa: PLC0415
+    from hrc.human.config import load_human_config  # noqa: PLC0415
+
+    table = asyncio.run(calibrate(args.config, load_human_config(args.config), seconds=args.seconds))
+    print(f"table frame written to {args.config}:")
+    print(table.to_toml())
     return 0
 
 
@@ -104,7 +114,7 @@ def _cmd_bench_daemon(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from hrc.demo_glove import run_demo  # noqa: PLC0415
+    from hrc.demo_human import run_demo  # noqa: PLC0415
 
     return asyncio.run(run_demo(seconds=args.seconds, every=args.every, seed=args.seed))
 
@@ -151,6 +161,11 @@ def build_parser() -> argparse.ArgumentParser:
     cc.add_argument("--config", required=True)
     cc.set_defaults(func=_cmd_check_config)
 
+    ca = sub.add_parser("calibrate", help="measure the table frame and write it into the config")
+    ca.add_argument("--config", required=True, help="the daemon configuration to update")
+    ca.add_argument("--seconds", type=float, default=1.0, help="average the markers this long")
+    ca.set_defaults(func=_cmd_calibrate)
+
     st = sub.add_parser("status", help="ask a running daemon for its counters (CONTROL status)")
     st.add_argument("--config", help="read the daemon's address from its configuration")
     st.add_argument("--host", default="127.0.0.1")
@@ -163,7 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     bd.add_argument("--json", help="write the results as JSON here")
     bd.set_defaults(func=_cmd_bench_daemon)
 
-    m = sub.add_parser("demo", help="emulated glove -> serial -> framer -> UDP FRAMEs on loopback")
+    m = sub.add_parser(
+        "demo", help="emulated glove (pty) + simulated hand -> hrc-human -> subscriber (loopback)"
+    )
     m.add_argument("--seconds", type=float, default=5.0)
     m.add_argument("--every", type=int, default=20, help="print every Nth frame")
     m.add_argument("--seed", type=int, default=1)

@@ -1,0 +1,111 @@
+"""hrc-human run / check-config / status / calibrate, as a user runs them."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hrc.cli import human
+from hrc.human.config import load_human_config
+from hrc.mocap.sim import SIM_TABLE
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _sim_config(tmp_path: Path, port: int) -> Path:
+    text = (REPO / "daemons" / "human-sim.toml").read_text()
+    cfg = tmp_path / "human.toml"
+    cfg.write_text(text.replace("bind_port = 47700", f"bind_port = {port}"))
+    return cfg
+
+
+def _free_port() -> int:
+    import socket  # noqa: PLC0415
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_check_config_accepts_the_shipped_files(capsys: pytest.CaptureFixture[str]) -> None:
+    for name in ("human.toml", "human-sim.toml"):
+        assert human.main(["check-config", "--config", str(REPO / "daemons" / name)]) == 0
+    assert "glove" in capsys.readouterr().out
+
+
+def test_check_config_names_the_key_and_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[network]\nbind_port = 70000\n")
+    assert human.main(["check-config", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err
+    assert "network.bind_port" in err
+
+
+def test_calibrate_recovers_the_simulated_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = _sim_config(tmp_path, _free_port())
+    before = cfg.read_text()
+    assert human.main(["calibrate", "--config", str(cfg), "--seconds", "0.5"]) == 0
+    table = load_human_config(cfg).table
+    assert table is not None
+    assert np.allclose(table.origin_mm, SIM_TABLE.origin_mm, atol=3.0)
+    assert np.allclose(table.rotation, SIM_TABLE.rotation, atol=5e-3)
+    # Everything else in the file, comments included, is kept.
+    assert all(line in cfg.read_text() for line in before.splitlines() if line.startswith("#"))
+
+
+def test_run_status_and_sigterm(tmp_path: Path) -> None:
+    port = _free_port()
+    cfg = _sim_config(tmp_path, port)
+    cap = tmp_path / "s.pcapng"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hrc.cli.human", "run", "--config", str(cfg), "--capture", str(cap)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
+    try:
+        deadline = time.monotonic() + 30
+        out = None
+        while time.monotonic() < deadline:
+            r = subprocess.run(
+                [sys.executable, "-m", "hrc.cli.human", "status", "--config", str(cfg)],
+                capture_output=True,
+                text=True,
+                timeout=20,
+                check=False,
+                cwd=REPO,
+            )
+            if r.returncode == 0:
+                out = json.loads(r.stdout)
+                if out.get("glove_rate_hz", 0) > 40:
+                    break
+            time.sleep(0.5)
+        assert out is not None, "the daemon never answered status"
+        assert out["glove_rate_hz"] > 40
+        assert out["mocap_rate_hz"] > 40
+        assert out["subscribers"] == 0
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert cap.stat().st_size > 0
+
+
+def test_status_of_nothing_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert human.main(["status", "--port", str(_free_port()), "--timeout", "0.3"]) == 2
+    assert capsys.readouterr().err.startswith("hrc-human: ")
