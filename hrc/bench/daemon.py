@@ -93,7 +93,7 @@ def _latencies(
     return out, len(seen)
 
 
-def _config(path: Path, pty: str, port: int) -> None:
+def _config(path: Path, pty: str, port: int, mocap: str) -> None:
     path.write_text(
         f"""
 [network]
@@ -106,18 +106,17 @@ kind = "serial"
 port = "{pty}"
 
 [mocap]
-kind = "sim"
-rate_hz = 100.0
+kind = "{mocap}"
 """
     )
 
 
-def run_hrc(seconds: float, warmup_s: float = 2.0) -> Result:
+def run_hrc(seconds: float, mocap: str = "none", warmup_s: float = 2.0) -> Result:
     n = int((seconds + warmup_s + 10) / NOMINAL_PERIOD_S)
     with tempfile.TemporaryDirectory() as tmp, GloveEmulator(counting_script(n)) as emu:
         port = _free_udp_port()
         cfg = Path(tmp) / "bench.toml"
-        _config(cfg, emu.path, port)
+        _config(cfg, emu.path, port, mocap)
         proc = subprocess.Popen(  # noqa: S603 - our own interpreter and module
             [sys.executable, "-m", "hrc.cli.human", "run", "--config", str(cfg)],
             stdout=subprocess.DEVNULL,
@@ -250,7 +249,9 @@ def run_thesis(seconds: float, warmup_s: float = 2.0) -> Result:
 
 
 def run(seconds: float = 20.0) -> list[Result]:
-    return [run_hrc(seconds), run_thesis(seconds)]
+    """hrc-human without mocap (its own cost), with the simulated 100 Hz hand (the
+    simulator runs inside the daemon, so its CPU counts too), and the thesis loop."""
+    return [run_hrc(seconds, "none"), run_hrc(seconds, "sim"), run_thesis(seconds)]
 
 
 def format_table(rows: list[Result]) -> str:
@@ -262,7 +263,8 @@ def format_table(rows: list[Result]) -> str:
     for r in rows:
         la = r.latency_ms
         lines.append(
-            f"{r.name:32} {r.rate_hz:8.1f} {r.distinct_messages / max(1, r.datagrams):9.0%} "
+            f"{r.name:32} {r.rate_hz:8.1f} "
+            f"{r.distinct_messages * NOMINAL_PERIOD_S / r.seconds:9.0%} "
             f"{la['p50']:8.2f} {la['p99']:8.2f} {la['max']:8.2f}      {r.cpu_percent:6.1f}"
         )
     for r in rows:
@@ -272,13 +274,16 @@ def format_table(rows: list[Result]) -> str:
                 f"{r.name}: glove read -> datagram sent (in-daemon) p50 {i.get('p50', 0):.0f} us, "
                 f"p99 {i.get('p99', 0):.0f} us, max {i.get('max', 0):.0f} us"
             )
-    if len(rows) == 2 and rows[1].latency_ms["p50"]:
-        lines.append(
-            "latency ratio thesis/hrc: "
-            f"p50 {rows[1].latency_ms['p50'] / rows[0].latency_ms['p50']:.1f}x, "
-            f"p99 {rows[1].latency_ms['p99'] / rows[0].latency_ms['p99']:.1f}x; "
-            f"rate {rows[0].rate_hz:.0f} vs {rows[1].rate_hz:.0f} Hz"
-        )
+    base = rows[-1]
+    for r in rows[:-1]:
+        if r.latency_ms["p50"] and base.latency_ms["p50"]:
+            lines.append(
+                f"thesis vs {r.name}: latency p50 "
+                f"{base.latency_ms['p50'] / r.latency_ms['p50']:.1f}x, "
+                f"p99 {base.latency_ms['p99'] / r.latency_ms['p99']:.1f}x, "
+                f"max {base.latency_ms['max'] / r.latency_ms['max']:.1f}x; "
+                f"messages {base.distinct_messages / max(1, r.distinct_messages):.2f}x"
+            )
     return "\n".join(lines)
 
 

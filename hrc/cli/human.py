@@ -97,7 +97,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from hrc.human.calibrate import calibrate  # noqa: PLC0415
     from hrc.human.config import load_human_config  # noqa: PLC0415
 
-    table = asyncio.run(calibrate(args.config, load_human_config(args.config), seconds=args.seconds))
+    config = load_human_config(args.config)
+    table = asyncio.run(calibrate(args.config, config, seconds=args.seconds))
     print(f"table frame written to {args.config}:")
     print(table.to_toml())
     return 0

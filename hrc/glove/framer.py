@@ -254,6 +254,17 @@ class GloveFramer:
             # verifies, the run is in phase.
             horizon = min(n, i + self._run_horizon)
             nxt = self._bnd.find(_SILENCE, i + 1, horizon)
+            direct = silence_before or a == self._emitted_end
+            if (
+                nxt < 0
+                and direct
+                and (n - i) % BURST_SIZE == 0
+                and all(self._valid(k) for k in range(i, n, BURST_SIZE))
+            ):
+                # The bytes so far (reads end where the host read, usually after a
+                # burst) tile exactly into verified bursts from a sure start: a lost
+                # byte would break the tiling, so the next silence need not be awaited.
+                return _Verdict.EMIT
             if nxt >= 0:
                 if (nxt - i) % BURST_SIZE == 0:
                     # The run tiles exactly into bursts. A corrupt one among them is
@@ -262,7 +273,6 @@ class GloveFramer:
                     bad = sum(not self._valid(k) for k in range(i, nxt, BURST_SIZE))
                     # Bytes skipped since the last frame may hide a lost byte that a
                     # later added one cancels out: then a rival must not exist.
-                    direct = silence_before or a == self._emitted_end
                     if (bad == 0 and direct) or (bad <= 1 and not self._competitors(i, lo)):
                         return _Verdict.EMIT
                 if not silence_before:
