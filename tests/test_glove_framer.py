@@ -24,12 +24,18 @@ MSGS: list[P] = [(10, 20, 30, 40, 50), (11, 21, 31, 41, 51), (0, 255, 0, 255, 0)
 
 
 def feed_all(
-    reads: Reads, *, timed: bool = True, framer: GloveFramer | None = None
+    reads: Reads, *, timed: bool = True, framer: GloveFramer | None = None, ticks: bool = True
 ) -> list[GloveFrame]:
+    """Feed reads as a transport does: with ``ticks``, also the timer that tells the
+    framer a silence passed after a read while it was waiting."""
     f = framer or GloveFramer()
     out: list[GloveFrame] = []
+    prev: float | None = None
     for t, data in reads:
+        if timed and ticks and prev is not None and f.pending and t - prev > f.silence_s:
+            out += f.tick(prev + f.silence_s)
         out += f.feed(data, t if timed else None)
+        prev = t
     return out + f.flush()
 
 

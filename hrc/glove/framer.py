@@ -99,6 +99,7 @@ class GloveFramer:
         self._read_ends: list[int] = []  # absolute end index of each buffered read
         self._read_times: list[float | None] = []
         self._last_t: float | None = None
+        self._tick_t: float | None = None
         self._timed = False
         self._lock: int | None = None
         self._last_frame_t: float | None = None
@@ -131,9 +132,30 @@ class GloveFramer:
             self._bnd += bytes(len(data) - 1)
             self._read_ends.append(self._base + len(self._buf))
             self._read_times.append(t)
-        elif t is not None:
-            self._last_t = t if self._last_t is None else max(self._last_t, t)
         return self._scan(final=False)
+
+    def tick(self, now: float) -> list[GloveFrame]:
+        """No byte arrived between the last read and ``now`` (same clock as ``t``).
+
+        A transport calls this ``silence_s`` after a read when ``pending``: the
+        silence then ends the bytes at hand as a burst would, so frames held for
+        the next read's evidence leave now instead of a period later.
+        """
+        if self._last_t is not None and now > self._last_t:
+            self._tick_t = now
+        return self._scan(final=False)
+
+    @property
+    def pending(self) -> bool:
+        """Bytes wait for more evidence (a ``tick`` after silence may release them)."""
+        return len(self._buf) - (self._pos - self._base) >= BURST_SIZE
+
+    def _quiet_after_last_read(self) -> bool:
+        return (
+            self._tick_t is not None
+            and self._last_t is not None
+            and self._tick_t - self._last_t >= self.silence_s
+        )
 
     def flush(self) -> list[GloveFrame]:
         """End of input: decide what can be decided with the bytes at hand."""
@@ -255,16 +277,8 @@ class GloveFramer:
             horizon = min(n, i + self._run_horizon)
             nxt = self._bnd.find(_SILENCE, i + 1, horizon)
             direct = silence_before or a == self._emitted_end
-            if (
-                nxt < 0
-                and direct
-                and (n - i) % BURST_SIZE == 0
-                and all(self._valid(k) for k in range(i, n, BURST_SIZE))
-            ):
-                # The bytes so far (reads end where the host read, usually after a
-                # burst) tile exactly into verified bursts from a sure start: a lost
-                # byte would break the tiling, so the next silence need not be awaited.
-                return _Verdict.EMIT
+            if nxt < 0 and self._quiet_after_last_read():
+                nxt = n  # a tick says no byte came for a silence: the data ends a burst
             if nxt >= 0:
                 if (nxt - i) % BURST_SIZE == 0:
                     # The run tiles exactly into bursts. A corrupt one among them is

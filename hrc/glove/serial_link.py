@@ -69,6 +69,7 @@ class SerialGloveLink(GloveSource):
         # Sees every read (monotonic ns, bytes) before the framer: session captures.
         self._on_read_hook = on_read
         self._framer = GloveFramer()
+        self._tick_handle: asyncio.TimerHandle | None = None
         self._stopping = asyncio.Event()
         self._transport: asyncio.Transport | None = None
         self._writer: PcapWriter | None = None
@@ -168,6 +169,18 @@ class SerialGloveLink(GloveSource):
         if self._on_read_hook is not None:
             self._on_read_hook(t_ns, data)
         self._deliver(self._framer.feed(data, t_ns / 1e9))
+        if self._tick_handle is not None:
+            self._tick_handle.cancel()
+            self._tick_handle = None
+        if self._framer.pending:
+            # Frames held for the next read's evidence: a silence is evidence too.
+            self._tick_handle = asyncio.get_running_loop().call_later(
+                self._framer.silence_s, self._tick
+            )
+
+    def _tick(self) -> None:
+        self._tick_handle = None
+        self._deliver(self._framer.tick(time.monotonic_ns() / 1e9))
 
     def _deliver(self, frames: list[GloveFrame]) -> None:
         if self._error is not None:

@@ -202,6 +202,35 @@ class HumanDaemon:
         if targets:
             self.stats.send_latency.add(self.clock() - t_glove)
 
+    async def _supervise(self) -> None:
+        """Say what is wrong while it is wrong: a silent glove or mocap is logged
+        (once per episode) and shows in status and in the FRAME flags."""
+        interval = self.config.status.interval_s
+        quiet = {"glove": False, "mocap": False}
+        while True:
+            await asyncio.sleep(interval)
+            now = self.clock()
+            for name, meter, wanted in (
+                ("glove", self.stats.glove, True),
+                ("mocap", self.stats.mocap, self._mocap is not None),
+            ):
+                age = meter.age_s(now)
+                silent = wanted and (age is None or age > max(1.0, interval))
+                if silent and not quiet[name]:
+                    src = self._glove if name == "glove" else self._mocap
+                    why = getattr(src, "last_error", None) or "no data"
+                    log.warning("%s source silent (%s); retrying in the background", name, why)
+                elif quiet[name] and not silent:
+                    log.warning("%s source streaming again", name)
+                quiet[name] = silent
+            log.info(
+                "glove %.1f Hz, mocap %.1f Hz, %d subscribers, send p99 %s us",
+                self.stats.glove.rate_hz(now),
+                self.stats.mocap.rate_hz(now),
+                len(self.table.targets(now)),
+                self.stats.send_latency.summary_us().get("p99_us", "-"),
+            )
+
     def _on_glove_read(self, t_ns: int, data: bytes) -> None:
         if self.capture is not None:
             self.capture.glove_read(t_ns, data)
@@ -227,9 +256,11 @@ class HumanDaemon:
         self._transport = transport
         self._local = transport.get_extra_info("sockname")[:2]
         tasks: list[asyncio.Task[None]] = []
+        supervisor: asyncio.Task[None] | None = None
         removers = self._install_signals(loop)
         try:
             await self._start_sources(tasks)
+            supervisor = asyncio.create_task(self._supervise(), name="supervise")
             self.ready.set()
             log.info(
                 "hrc-human session %08x on %s:%d: glove %s, mocap %s",
@@ -253,6 +284,8 @@ class HumanDaemon:
         finally:
             for r in removers:
                 r()
+            if supervisor is not None:
+                supervisor.cancel()
             await self._shutdown(tasks)
 
     async def _start_sources(self, tasks: list[asyncio.Task[None]]) -> None:
