@@ -100,6 +100,8 @@ class GloveFramer:
         self._read_times: list[float | None] = []
         self._last_t: float | None = None
         self._tick_t: float | None = None
+        self._last_read = (0, 0)  # absolute (start, end) of the newest read
+        self._frame_at_read_start = False  # a frame began at that read's first byte
         self._timed = False
         self._lock: int | None = None
         self._last_frame_t: float | None = None
@@ -131,6 +133,8 @@ class GloveFramer:
             self._bnd.append(boundary)
             self._bnd += bytes(len(data) - 1)
             self._read_ends.append(self._base + len(self._buf))
+            self._last_read = (self._read_ends[-1] - len(data), self._read_ends[-1])
+            self._frame_at_read_start = False
             self._read_times.append(t)
         return self._scan(final=False)
 
@@ -149,6 +153,14 @@ class GloveFramer:
     def pending(self) -> bool:
         """Bytes wait for more evidence (a ``tick`` after silence may release them)."""
         return len(self._buf) - (self._pos - self._base) >= BURST_SIZE
+
+    def _in_last_read_from_frame_end(self, a: int, n: int) -> bool:
+        """``a`` (the last frame's end) lies in the newest read, a whole number of
+        bursts after its start, and that read ends the data (``n``, relative)."""
+        r0, r1 = self._last_read
+        return r1 == self._base + n and r0 <= a and (a - r0) % BURST_SIZE == 0 and (
+            r0 == a or self._frame_at_read_start
+        )
 
     def _quiet_after_last_read(self) -> bool:
         return (
@@ -279,6 +291,13 @@ class GloveFramer:
             direct = silence_before or a == self._emitted_end
             if nxt < 0 and self._quiet_after_last_read():
                 nxt = n  # a tick says no byte came for a silence: the data ends a burst
+            if nxt < 0 and a == self._emitted_end and self._in_last_read_from_frame_end(a, n):
+                # One read (a late host) holding whole bursts from where the last frame
+                # ended: the same evidence as a burst read alone after silence.
+                if (n - i) % BURST_SIZE == 0 and all(
+                    self._valid(k) for k in range(i, n, BURST_SIZE)
+                ):
+                    return _Verdict.EMIT
             if nxt >= 0:
                 if (nxt - i) % BURST_SIZE == 0:
                     # The run tiles exactly into bursts. A corrupt one among them is
@@ -378,6 +397,8 @@ class GloveFramer:
             self._resync_pending = False
         p = self._buf[i + 1 : i + MESSAGE_SIZE]
         frame = GloveFrame((p[0], p[1], p[2], p[3], p[4]), t, missed, resync, a)
+        if a == self._last_read[0]:
+            self._frame_at_read_start = True
         self._pos = a + BURST_SIZE
         self._emitted_end = self._pos
         self._lock = self._pos
