@@ -1,6 +1,7 @@
 """``hrc-human bench daemon``: glove read -> datagram sent, ours vs the thesis loop.
 
-Both run as child processes against the same emulated glove (a real pty) and
+Both run as child processes against the same emulated glove (a real pty, in a
+process of its own so that its timing is nobody's GIL's) and
 the same subscriber on loopback, in the same run:
 
 * **hrc**: ``hrc-human run`` with the glove on the pty and a simulated 100 Hz
@@ -32,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 from hrc.bench.stats import summary
-from hrc.glove.emulator import GloveEmulator
 from hrc.glove.message import NOMINAL_PERIOD_S, Pressures
 from hrc.wire import (
     ControlDatagram,
@@ -80,6 +80,32 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+class _EmulatorProcess:
+    """``hrc.bench.emulator_proc`` as a context manager: ``path``, then ``sent_at``."""
+
+    def __init__(self, seconds: float, tmp: Path) -> None:
+        self.seconds = seconds
+        self.out = tmp / "sent.json"
+        self.sent_at: dict[int, float] = {}
+
+    def __enter__(self) -> _EmulatorProcess:
+        self.proc = subprocess.Popen(  # noqa: S603 - our own interpreter and module
+            [sys.executable, "-m", "hrc.bench.emulator_proc", str(self.seconds), str(self.out)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert self.proc.stdout is not None
+        self.path = self.proc.stdout.readline().strip()
+        if not self.path:
+            raise RuntimeError("the glove emulator did not start")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(timeout=20)
+        self.sent_at = {int(k): v for k, v in json.loads(self.out.read_text()).items()}
+
+
 def _latencies(
     received: list[tuple[int, tuple[int, ...]]], sent_at: dict[int, float]
 ) -> tuple[list[float], int]:
@@ -113,7 +139,10 @@ kind = "{mocap}"
 
 def run_hrc(seconds: float, mocap: str = "none", warmup_s: float = 2.0) -> Result:
     n = int((seconds + warmup_s + 10) / NOMINAL_PERIOD_S)
-    with tempfile.TemporaryDirectory() as tmp, GloveEmulator(counting_script(n)) as emu:
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        _EmulatorProcess(n * NOMINAL_PERIOD_S, Path(tmp)) as emu,
+    ):
         port = _free_udp_port()
         cfg = Path(tmp) / "bench.toml"
         _config(cfg, emu.path, port, mocap)
@@ -171,8 +200,7 @@ def run_hrc(seconds: float, mocap: str = "none", warmup_s: float = 2.0) -> Resul
             sub.close()
         if cpu0 is None:
             raise RuntimeError(f"hrc-human run did not stream: {err.decode()[-2000:]}")
-        sent_at = {_index(m.pressures): m.t_sent for m in emu.messages}
-    lat, distinct = _latencies(received, sent_at)
+    lat, distinct = _latencies(received, emu.sent_at)
     internal = {}
     if status is not None:
         internal = {
@@ -181,9 +209,9 @@ def run_hrc(seconds: float, mocap: str = "none", warmup_s: float = 2.0) -> Resul
             if k.startswith("send_latency_") and isinstance(v, (int, float))
         }
     return Result(
-        "hrc-human (push, concurrent)",
+        f"hrc-human (push, mocap {mocap})",
         seconds,
-        len(emu.messages),
+        len(emu.sent_at),
         len(received),
         distinct,
         len(received) / seconds,
@@ -196,7 +224,10 @@ def run_hrc(seconds: float, mocap: str = "none", warmup_s: float = 2.0) -> Resul
 def run_thesis(seconds: float, warmup_s: float = 2.0) -> Result:
     n = int((seconds + warmup_s + 10) / NOMINAL_PERIOD_S)
     reply = struct.Struct("<27f5B")
-    with GloveEmulator(counting_script(n)) as emu:
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        _EmulatorProcess(n * NOMINAL_PERIOD_S, Path(tmp)) as emu,
+    ):
         port = _free_udp_port()
         proc = subprocess.Popen(  # noqa: S603 - our own interpreter and module
             [sys.executable, "-m", "hrc.bench.thesis_loop", emu.path, str(port)],
@@ -233,12 +264,11 @@ def run_thesis(seconds: float, warmup_s: float = 2.0) -> Result:
             robot.close()
         if cpu0 is None:
             raise RuntimeError("the thesis loop did not answer")
-        sent_at = {_index(m.pressures): m.t_sent for m in emu.messages}
-    lat, distinct = _latencies(received, sent_at)
+    lat, distinct = _latencies(received, emu.sent_at)
     return Result(
         "thesis loop (request/response)",
         seconds,
-        len(emu.messages),
+        len(emu.sent_at),
         len(received),
         distinct,
         len(received) / seconds,
