@@ -291,13 +291,16 @@ class GloveFramer:
             direct = silence_before or a == self._emitted_end
             if nxt < 0 and self._quiet_after_last_read():
                 nxt = n  # a tick says no byte came for a silence: the data ends a burst
-            if nxt < 0 and a == self._emitted_end and self._in_last_read_from_frame_end(a, n):
+            if (
+                nxt < 0
+                and a == self._emitted_end
+                and self._in_last_read_from_frame_end(a, n)
+                and (n - i) % BURST_SIZE == 0
+                and all(self._valid(k) for k in range(i, n, BURST_SIZE))
+            ):
                 # One read (a late host) holding whole bursts from where the last frame
                 # ended: the same evidence as a burst read alone after silence.
-                if (n - i) % BURST_SIZE == 0 and all(
-                    self._valid(k) for k in range(i, n, BURST_SIZE)
-                ):
-                    return _Verdict.EMIT
+                return _Verdict.EMIT
             if nxt >= 0:
                 if (nxt - i) % BURST_SIZE == 0:
                     # The run tiles exactly into bursts. A corrupt one among them is
