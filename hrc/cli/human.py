@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from hrc.cli.common import base_parser, print_json, setup_logging
-from hrc.errors import HrcError
+from hrc.cli.common import base_parser, print_json, run_main
 
 
 def _cmd_decode_glove(args: argparse.Namespace) -> int:
@@ -190,20 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    setup_logging(args.verbose)
-    try:
-        rc: int = args.func(args)
-    except BrokenPipeError:
-        # The reader went away (``| head``): not an error; silence the final flush.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except (HrcError, OSError, ValueError) as exc:
-        print(f"hrc-human: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
-    return rc
+    return run_main("hrc-human", build_parser(), argv)
 
 
 if __name__ == "__main__":

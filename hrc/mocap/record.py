@@ -27,6 +27,7 @@ from hrc.errors import DecodeError
 from hrc.fingers import N_FINGERS
 from hrc.mocap.sample import N_TABLE_MARKERS, MarkerObservation, MocapSample
 from hrc.wire.constants import MarkerState
+from hrc.wire.nesting import nesting_depth
 
 RECORD_VERSION: Final[int] = 1
 #: Largest body a decoder accepts; a full record (raw and table) is under 500 bytes.
@@ -78,7 +79,7 @@ def _unpack(data: bytes | bytearray | memoryview) -> dict[Any, Any]:
         raise DecodeError("bad_msgpack", f"{type(exc).__name__}: {exc}") from None
     if not isinstance(body, dict):
         raise DecodeError("bad_msgpack", "mocap record body must be a map")
-    if _depth(body, MAX_DEPTH) > MAX_DEPTH:
+    if nesting_depth(body, MAX_DEPTH) > MAX_DEPTH:
         raise DecodeError("too_deep", f"mocap record nests deeper than {MAX_DEPTH}")
     version = body.get("version")
     if version is None:
@@ -86,23 +87,6 @@ def _unpack(data: bytes | bytearray | memoryview) -> dict[Any, Any]:
     if not _is_int(version) or version != RECORD_VERSION:
         raise DecodeError("bad_version", f"mocap record version {version!r}, expected 1")
     return body
-
-
-def _depth(obj: object, limit: int) -> int:
-    """Depth of ``obj`` (SPEC.md section 5.2), or the first depth found beyond ``limit``."""
-    # Iterative: a hostile body must not be able to exhaust the Python stack.
-    deepest = 0
-    stack: list[tuple[object, int]] = [(obj, 1)]
-    while stack:
-        o, d = stack.pop()
-        if d > limit:
-            return d
-        deepest = max(deepest, d)
-        if isinstance(o, dict):
-            stack.extend((v, d + 1) for v in o.values())
-        elif isinstance(o, list):
-            stack.extend((v, d + 1) for v in o)
-    return deepest
 
 
 def _is_int(v: object) -> bool:

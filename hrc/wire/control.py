@@ -25,6 +25,7 @@ from hrc.wire.constants import (
     Kind,
 )
 from hrc.wire.frame import check_header
+from hrc.wire.nesting import nesting_depth
 from hrc.wire.trailer import CRC32, Trailer
 
 # magic, version, kind, flags, trailer kind, body length, session, sequence
@@ -162,22 +163,6 @@ def encode_control(dgram: ControlDatagram, trailer: Trailer = CRC32) -> bytes:
     return data + trailer.seal(data)
 
 
-def _depth(obj: Any, limit: int) -> int:
-    # Iterative: a hostile body must not be able to exhaust the Python stack.
-    deepest = 0
-    stack: list[tuple[Any, int]] = [(obj, 1)]
-    while stack:
-        o, d = stack.pop()
-        if d > limit:
-            return d
-        deepest = max(deepest, d)
-        if isinstance(o, dict):
-            stack.extend((v, d + 1) for v in o.values())
-        elif isinstance(o, list):
-            stack.extend((v, d + 1) for v in o)
-    return deepest
-
-
 def _check_field(cls: type[Any], name: str, hint: str, value: Any) -> Any:
     where = f"{cls.TYPE}.{name}"
     if hint == "int":
@@ -246,7 +231,7 @@ def decode_control(data: bytes | memoryview, trailer: Trailer = CRC32) -> Contro
         raise DecodeError("bad_msgpack", f"{type(exc).__name__}: {exc}") from None
     if not isinstance(body, dict):
         raise DecodeError("bad_msgpack", "control body must be a map")
-    if _depth(body, MAX_DEPTH) > MAX_DEPTH:
+    if nesting_depth(body, MAX_DEPTH) > MAX_DEPTH:
         raise DecodeError("too_deep", f"control body nests deeper than {MAX_DEPTH}")
     return ControlDatagram(session_id=session_id, seq=seq, message=_message_from_map(body))
 
