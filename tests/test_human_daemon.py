@@ -149,6 +149,16 @@ def test_end_to_end_frames_carry_the_emulated_glove_and_hand(tmp_path: Path) -> 
         assert f.t_mocap_ns > 0
         # The mocap sample is the newest at send time: never from the future, rarely old.
         assert f.t_send_ns >= f.t_mocap_ns
+    # The positions are the simulated hand's: five fingertips a hand's size apart,
+    # in the table frame (the sim table is rotated and raised: the frame undoes it).
+    seen = [f for f in with_mocap if all(s == MarkerState.SEEN for s in f.marker_states)]
+    assert len(seen) > len(with_mocap) // 2
+    for f in seen:
+        p = f.positions_mm()
+        spread = max(float(((a - b) ** 2).sum()) ** 0.5 for a in p for b in p)
+        assert 20.0 < spread < 300.0, spread
+        assert abs(p[:, 2]).max() < 600.0  # above the table, not at the world's 740 mm
+    assert len({tuple(f.positions) for f in seen}) > len(seen) // 2  # the hand moves
     ages = sorted(f.t_send_ns - f.t_glove_ns for f in frames)
     assert ages[len(ages) // 2] < 5_000_000  # median glove read -> send well under 5 ms
     assert any(isinstance(c.message, Stop) for c in sub.controls), "no CONTROL stop on shutdown"
