@@ -1,0 +1,1 @@
+"""The robot side: receive FRAMEs, infer intent, plan, and drive the arm."""
