@@ -176,9 +176,11 @@ def test_untimed_ambiguity_is_real_and_timing_resolves_it() -> None:
     reads_y, _ = build_reads([BurstPlan(y, lost=[1])] + [BurstPlan(y) for _ in range(20)])
     bytes_x = b"".join(d for _, d in reads_x)
     bytes_y = b"".join(d for _, d in reads_y)
-    assert bytes_y[: len(bytes_x) - 1] == bytes_x[: len(bytes_x) - 1][: -0 or None][: len(bytes_y)][
-        : len(bytes_x) - 1
-    ] or bytes_y.startswith(bytes_x[:-1])
+    common = min(len(bytes_x), len(bytes_y))
+    assert bytes_x[:common] == bytes_y[:common]  # the very same bytes
+    # ... so without timing a framer can decode at most one of them right (ours
+    # keeps the phase that explains the most bursts: here x's).
+    assert set(values(feed_all([(0.0, bytes_x)], timed=False))) <= {x}
     assert set(values(feed_all(reads_x))) == {x}
     assert set(values(feed_all(reads_y))) == {y}
 
