@@ -112,6 +112,7 @@ def test_onnxruntime_never_on_the_human_side() -> None:
 
 
 def test_torch_only_in_training_code() -> None:
+    # The inference benchmark compares against PyTorch eager when it is installed.
     for mod, deps in MODULES.items():
         if any(d.split(".")[0] == "torch" for d in deps):
-            assert mod.startswith("hrc.train"), mod
+            assert mod.startswith("hrc.train") or mod == "hrc.bench.inference", mod

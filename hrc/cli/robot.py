@@ -69,6 +69,18 @@ def _cmd_listen(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_inference(args: argparse.Namespace) -> int:
+    from pathlib import Path  # noqa: PLC0415
+
+    from hrc.bench import inference  # noqa: PLC0415
+
+    report = inference.run(steps=args.steps)
+    print(inference.format_table(report))
+    if args.json:
+        Path(args.json).write_text(inference.to_json(report) + "\n", encoding="utf-8")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = base_parser("hrc-robot", "Robot-side daemon: FRAME datagrams -> intent -> arm motion.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -81,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
     listen.add_argument("--port", type=int, required=True)
     listen.add_argument("--seconds", type=float, help="stop after this long")
     listen.set_defaults(func=_cmd_listen)
+    b = sub.add_parser("bench", help="benchmarks (measured against baselines in the same run)")
+    bsub = b.add_subparsers(dest="bench", required=True)
+    bi = bsub.add_parser("inference", help="one LSTM step: onnxruntime vs numpy vs PyTorch eager")
+    bi.add_argument("--steps", type=int, default=5000)
+    bi.add_argument("--json", help="write the results as JSON here")
+    bi.set_defaults(func=_cmd_bench_inference)
     return p
 
 

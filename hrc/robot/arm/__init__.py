@@ -1,0 +1,1 @@
+"""Robot arm backends behind one interface: a kinematic simulator and the xArm SDK."""

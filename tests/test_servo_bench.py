@@ -1,0 +1,45 @@
+"""bench servo: a short run of both loops, the table, the JSON, the cyclictest parser."""
+
+from __future__ import annotations
+
+import json
+
+from hrc.bench import servo
+
+CYCLICTEST_OUT = """# /dev/cpu_dma_latency set to 0us
+000000 000000
+000001 000010
+000002 000080
+000003 000005
+001500 000004
+# Total: 000000099
+# Min Latencies: 00001
+# Avg Latencies: 00002
+# Max Latencies: 01500
+# Histogram Overflows: 00001
+"""
+
+
+def test_short_run_table_and_json():
+    r = servo.run(0.2)
+    ours, thesis = r["loops"]
+    assert ours["commands"] == thesis["commands"] == 50
+    assert ours["max_per_window"] == 1
+    assert ours["lateness_us"] is not None and thesis["lateness_us"] is None
+    table = servo.format_table(r)
+    assert "absolute deadlines" in table and "thesis" in table
+    assert json.loads(servo.to_json(r))["seconds"] == 0.2
+
+
+def test_parse_cyclictest():
+    s = servo.parse_cyclictest(CYCLICTEST_OUT)
+    assert s["n"] == 100
+    assert s["p50"] == 2
+    assert s["max"] == 1500
+    assert s["over_1ms_pct"] == 5.0
+
+
+def test_trajectory_inside_limits():
+    traj = servo.trajectory(2.0)
+    assert traj.shape == (500, 7)
+    assert abs(traj[0, 0] - traj[1, 0]) < 1e-6  # starts at rest
