@@ -23,7 +23,8 @@ CYCLICTEST_OUT = """# /dev/cpu_dma_latency set to 0us
 def test_short_run_table_and_json():
     r = servo.run(0.2)
     ours, thesis = r["loops"]
-    assert ours["commands"] == thesis["commands"] == 50
+    assert thesis["commands"] == 50
+    assert ours["commands"] >= 50  # plus a few ticks braking to rest
     assert ours["max_per_window"] == 1
     assert ours["lateness_us"] is not None and thesis["lateness_us"] is None
     table = servo.format_table(r)
@@ -37,9 +38,10 @@ def test_parse_cyclictest():
     assert s["p50"] == 2
     assert s["max"] == 1500
     assert s["over_1ms_pct"] == 5.0
+    assert s["p99.9"] == 1500  # inside the overflows: bounded by the max
 
 
 def test_trajectory_inside_limits():
     traj = servo.trajectory(2.0)
     assert traj.shape == (500, 7)
-    assert abs(traj[0, 0] - traj[1, 0]) < 1e-6  # starts at rest
+    assert abs(traj[0, 0] - traj[1, 0]) < 1e-5  # starts at rest

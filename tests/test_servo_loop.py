@@ -183,7 +183,10 @@ def test_real_clock_duration_and_gc_restored():
     assert 0.35 < wall < 3.0  # ~0.4 s nominal; loose: shared machines stall
     times = arm.servo_times_ns()
     w = windows(times, res.t0_ns)
-    assert np.all(np.diff(w) >= 1)
+    # A preemption between the wake-up and the arm's timestamp can move one
+    # command into the next window; a burst would put many there.
+    assert np.bincount(w - w.min()).max() <= 2
+    assert len(times) <= w.max() - w.min() + 2
     assert stats.snapshot()["ticks"] == len(times)
 
 

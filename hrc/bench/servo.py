@@ -120,13 +120,20 @@ def _thesis(traj: npt.NDArray[np.float64]) -> LoopResult:
     thesis_loop(arm, traj)
     wall, cpu = time.monotonic() - w0, time.process_time() - c0
     return _result(
-        "thesis sleep(0.004 - elapsed)", arm.servo_times_ns(), None, wall=wall, cpu=cpu,
+        "thesis sleep(0.004 - elapsed)",
+        arm.servo_times_ns(),
+        None,
+        wall=wall,
+        cpu=cpu,
         lateness=None,
     )
 
 
 def parse_cyclictest(text: str) -> dict[str, float]:
-    """Summary of ``cyclictest -q -h N`` output: a 1 us histogram and max (us)."""
+    """Summary of ``cyclictest -q -h N`` output: a 1 us histogram and max (us).
+
+    Percentiles that fall among the histogram overflows are reported as the max.
+    """
     counts: dict[int, int] = {}
     for line in text.splitlines():
         m = re.match(r"^(\d+)\s+(\d+)\s*$", line)
@@ -134,6 +141,7 @@ def parse_cyclictest(text: str) -> dict[str, float]:
             counts[int(m.group(1))] = int(m.group(2))
     out: dict[str, float] = {}
     mx = re.search(r"# Max Latencies:\s*(\d+)", text)
+    mx_us = float(mx.group(1)) if mx else float("inf")
     over = re.search(r"# Histogram Overflows:\s*(\d+)", text)
     overflows = int(over.group(1)) if over else 0
     total = sum(counts.values()) + overflows
@@ -142,12 +150,13 @@ def parse_cyclictest(text: str) -> dict[str, float]:
         cum = np.cumsum([counts[k] for k in keys])
         for q in (50.0, 99.0, 99.9):
             idx = int(np.searchsorted(cum, q / 100.0 * total))
-            out[f"p{q:g}"] = float(keys[idx]) if idx < len(keys) else float("inf")
+            # A percentile among the overflows is only bounded by the max.
+            out[f"p{q:g}"] = float(keys[idx]) if idx < len(keys) else mx_us
         late = sum(c for k, c in counts.items() if k > 1000) + overflows
         out["over_1ms_pct"] = 100.0 * late / total
     out["n"] = float(total)
     if mx:
-        out["max"] = float(mx.group(1))
+        out["max"] = mx_us
     return out
 
 
@@ -157,7 +166,7 @@ def cyclictest(seconds: float) -> dict[str, float] | str:
     if exe is None:
         return "not installed"
     loops = max(1, round(seconds * 1e9 / PERIOD_NS))
-    cmd = [exe, "-t1", "-p80", "-i4000", "-l", str(loops), "-q", "-h", "10000"]
+    cmd = [exe, "-t1", "-p80", "-i4000", "-l", str(loops), "-q", "-h", "100000"]
     try:
         done = subprocess.run(  # noqa: S603 - fixed arguments, a found executable
             cmd, capture_output=True, text=True, timeout=seconds + 30, check=False
@@ -222,9 +231,7 @@ def format_table(result: dict[str, Any]) -> str:
     cyc = result["cyclictest"]
     if isinstance(cyc, dict):
         lines.append(
-            "cyclictest FIFO 80, 4 ms: "
-            + ", ".join(f"{k} {v:g}" for k, v in cyc.items())
-            + " (us)"
+            "cyclictest FIFO 80, 4 ms: " + ", ".join(f"{k} {v:g}" for k, v in cyc.items()) + " (us)"
         )
     else:
         lines.append(f"cyclictest: {cyc}")

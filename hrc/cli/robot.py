@@ -81,6 +81,18 @@ def _cmd_bench_inference(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_servo(args: argparse.Namespace) -> int:
+    from pathlib import Path  # noqa: PLC0415
+
+    from hrc.bench import servo  # noqa: PLC0415
+
+    result = servo.run(seconds=args.seconds, load=args.load, rt=args.rt)
+    print(servo.format_table(result))
+    if args.json:
+        Path(args.json).write_text(servo.to_json(result) + "\n", encoding="utf-8")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = base_parser("hrc-robot", "Robot-side daemon: FRAME datagrams -> intent -> arm motion.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -99,6 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     bi.add_argument("--steps", type=int, default=5000)
     bi.add_argument("--json", help="write the results as JSON here")
     bi.set_defaults(func=_cmd_bench_inference)
+    bs = bsub.add_parser("servo", help="250 Hz loop: ours vs sleep(0.004 - elapsed) vs cyclictest")
+    bs.add_argument("--seconds", type=float, default=10.0)
+    bs.add_argument("--load", action="store_true", help="keep one core busy while measuring")
+    bs.add_argument("--rt", action="store_true", help="SCHED_FIFO + mlockall for the run")
+    bs.add_argument("--json", help="write the results as JSON here")
+    bs.set_defaults(func=_cmd_bench_servo)
     return p
 
 

@@ -128,17 +128,8 @@ class ServoLoop:
         prev_t = 0
         stopped = False
         while True:
-            deadline = t0 + k * period
-            clock.sleep_until(deadline)
-            now = clock.now_ns()
-            late = now - deadline
-            stats.wake(late)
-            if late >= period:
-                # Past later deadlines: send nothing for them, rejoin the grid.
-                skipped = late // period + 1  # deadline k and every one passed since
-                stats.stall(skipped)
-                k += skipped
-                continue
+            # The command is computed before the sleep so that only the send
+            # follows the wake-up (a later stop is seen one tick later).
             if stop_event.is_set():
                 stopped = True
             if i < total and not stopped:
@@ -154,6 +145,7 @@ class ServoLoop:
                 target = None if stopped else traj[-1, :N_JOINTS]
                 cmd = limiter.apply(target)
                 settle += 1
+            k, now = self._wait_tick(t0, k)
             rtt = self.arm.servo_j(cmd)
             err = None if prev_k is None else (now - prev_t) - (k - prev_k) * period
             stats.command(err, rtt)
@@ -175,6 +167,25 @@ class ServoLoop:
             duration_ns=clock.now_ns() - t0,
             t0_ns=t0,
         )
+
+    def _wait_tick(self, t0: int, k: int) -> tuple[int, int]:
+        """Sleep to deadline k; after a stall, to the first deadline still ahead.
+
+        Returns the deadline index actually served and the wake-up time.
+        """
+        period = self.period_ns
+        while True:
+            deadline = t0 + k * period
+            self.clock.sleep_until(deadline)
+            now = self.clock.now_ns()
+            late = now - deadline
+            self.stats.wake(late)
+            if late < period:
+                return k, now
+            # Past later deadlines: send nothing for them, rejoin the grid.
+            skipped = late // period + 1  # deadline k and every one passed since
+            self.stats.stall(skipped)
+            k += skipped
 
     def _gripper_done(self, traj: FloatArray, last: float, stopped: bool) -> bool:
         # The rate limit can hold back the final gripper target: wait for it.
@@ -204,4 +215,3 @@ def thesis_loop(arm: Arm, traj: FloatArray) -> None:
         elapsed = time.perf_counter() - start
         # The thesis passed a negative value straight to sleep; clamp it.
         time.sleep(max(0.0, 0.004 - elapsed))
-
