@@ -106,8 +106,11 @@ def _torch_stepper(weights: StackWeights) -> tuple[Stepper, str] | None:
     return step, str(torch.__version__)
 
 
-def run(steps: int = 2000, *, warmup: int = 200, seed: int = 0) -> InferenceReport:
-    """Time ``steps`` interleaved steps of each implementation (after ``warmup``)."""
+def run(
+    steps: int = 2000, *, warmup: int = 200, seed: int = 0, block_steps: int = 250
+) -> InferenceReport:
+    """Time ``steps`` steps of each implementation (after ``warmup``), in turns of
+    ``block_steps``; the state is carried from step to step as in the daemon."""
     weights = random_weights(THESIS_LAYERS, seed)
     data = build_step_model(weights, ModelSpec()).SerializeToString()
     model = IntentModel.from_bytes(data, source="bench")
@@ -135,16 +138,28 @@ def run(steps: int = 2000, *, warmup: int = 200, seed: int = 0) -> InferenceRepo
     times = {name: np.zeros(steps, dtype=np.int64) for name in impls}
     last: dict[str, FloatArray] = {}
     clock = time.perf_counter_ns
-    for j in range(warmup + steps):
-        x = xs[j]
+    # Blocks of consecutive steps per implementation (as a daemon runs one model),
+    # the implementations taking turns block by block so that the host's slow and
+    # fast phases fall on all of them alike. Step-by-step interleaving would instead
+    # make every implementation run with the others' data in the caches.
+    block = max(1, min(block_steps, steps))
+    filled = dict.fromkeys(impls, 0)
+    for fn in impls.values():  # warm-up, not timed
+        for j in range(warmup):
+            fn(xs[j])
+    j0 = warmup
+    while min(filled.values()) < steps:
         for name, fn in impls.items():
-            t0 = clock()
-            out = fn(x)
-            t1 = clock()
-            if j >= warmup:
-                times[name][j - warmup] = t1 - t0
-            if j == warmup + steps - 1:
-                last[name] = out.copy()
+            k = filled[name]
+            n = min(block, steps - k)
+            for j in range(k, k + n):
+                x = xs[j0 + j]
+                t0 = clock()
+                out = fn(x)
+                times[name][j] = clock() - t0
+                if j == steps - 1:
+                    last[name] = out.copy()
+            filled[name] = k + n
 
     pct = {n: np.percentile(t, [50, 99, 99.9]) / 1e3 for n, t in times.items()}
     torch_p50 = pct["torch eager 1 thread"][0] if "torch eager 1 thread" in pct else None
