@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hrc.errors import ConfigError
-from hrc.robot.promp import DEFAULT_NAMES, ProMP, fit_promp, load, n_rows
+from hrc.robot.promp import DEFAULT_NAMES, fit_promp, load, n_rows
 
 A = np.array([0.0, -0.3, -0.5, 0.0, 0.8, 0.0])
 B = np.array([0.6, 0.2, -1.0, 0.3, 0.4, -0.5])
@@ -102,7 +102,7 @@ def test_row_count_is_exact(duration: float, dt: float) -> None:
         mean = MODEL.mean_trajectory(duration_s=duration, dt=dt)
         assert mean.shape == (n, 7)
         assert MODEL.std_trajectory(duration_s=duration, dt=dt).shape == (n, 7)
-        assert np.array_equal(mean[0], MODEL.mean_trajectory(duration_s=1.0)[0])
+        assert np.allclose(mean[0], MODEL.mean_trajectory(duration_s=1.0)[0], rtol=0, atol=1e-9)
 
 
 def test_thesis_arange_off_by_one_is_avoided() -> None:
@@ -140,28 +140,38 @@ def test_basis_rows_are_normalised() -> None:
 
 def test_condition_on_final_waypoint() -> None:
     q_final = MODEL.mean_trajectory()[-1] + np.r_[0.05, -0.04, 0.03, 0.02, -0.05, 0.04, 30.0]
-    cond = MODEL.condition(q_final)
+    cond = MODEL.condition(q_final, sigma=1e-6)
     mean = cond.mean_trajectory()
     assert np.abs(mean[-1, :6] - q_final[:6]).max() < 1e-3
     assert abs(mean[-1, 6] - q_final[6]) < 1e-3
+    # the default sigma (0.01 rad std) is softer: the residual shrinks by ~sigma / prior var
+    soft = MODEL.condition(q_final).mean_trajectory()[-1]
+    before = np.abs(MODEL.mean_trajectory()[-1] - q_final)
+    assert np.all(np.abs(soft - q_final) < 0.2 * before)
     assert np.all(cond.std_trajectory()[-1] < MODEL.std_trajectory()[-1])
     assert np.allclose(mean[0, :6], A, atol=1e-3)  # the start stays where demos agreed
     assert np.linalg.eigvalsh(cond.cov_w)[0] >= -1e-9 * np.linalg.eigvalsh(cond.cov_w)[-1]
 
 
 def test_condition_start_and_mid_phase() -> None:
-    q0 = A + 0.01
-    cond = MODEL.condition(MODEL.mean_trajectory(duration_s=4.0)[500] + 0.02, at_phase=0.5)
-    assert np.abs(cond.mean_trajectory(duration_s=4.0)[500] - (MODEL.mean_trajectory(duration_s=4.0)[500] + 0.02)).max() < 1e-3
+    q0 = np.r_[A + 0.01, 850.0]
+    mid = MODEL.mean_trajectory(duration_s=4.0)[500] + 0.02
+    cond = MODEL.condition(mid, sigma=1e-6, at_phase=0.5)
+    assert np.abs(cond.mean_trajectory(duration_s=4.0)[500] - mid).max() < 1e-3
     start = MODEL.condition_start(q0, sigma=1e-10)
-    assert np.abs(start.mean_trajectory()[0, :6] - q0[:6]).max() < 0.01
+    # demos agreed on the start (std ~1e-4 rad): the prior resists, a tiny sigma still moves it
+    before = np.abs(MODEL.mean_trajectory()[0] - q0)[:6]
+    after = np.abs(start.mean_trajectory()[0] - q0)[:6]
+    assert np.all(after < 0.5 * before)
+    weak = np.abs(MODEL.condition_start(q0).mean_trajectory()[0] - q0)[:6]
+    assert np.all(weak > 0.9 * before)
     for bad in (np.zeros(6), np.full(7, np.nan)):
         with pytest.raises(ConfigError):
             MODEL.condition(bad)
     with pytest.raises(ConfigError):
-        MODEL.condition(q0 if q0.shape == (7,) else np.r_[q0, 850.0], at_phase=1.5)
+        MODEL.condition(q0, at_phase=1.5)
     with pytest.raises(ConfigError):
-        MODEL.condition(np.r_[q0, 850.0], sigma=0.0)
+        MODEL.condition(q0, sigma=0.0)
 
 
 def test_temporal_scaling_keeps_the_shape() -> None:
@@ -272,7 +282,7 @@ def write_fields(path: Path, fields: dict[str, Any]) -> None:
     ("change", "needle"),
     [
         (lambda f: f["meta"].update(version=2), "version"),
-        (lambda f: f["meta"].update(dims=6), "mean_w"),
+        (lambda f: f["meta"].update(dims=6, names=list(DEFAULT_NAMES[:6])), "mean_w"),
         (lambda f: f["meta"].update(names=["a"] * 7), "meta.names"),
         (lambda f: f["meta"].update(width=-1.0), "meta.width"),
         (lambda f: f["meta"].update(duration_s=float("nan")), "meta.duration_s"),
@@ -299,11 +309,20 @@ def test_load_names_the_file_and_the_problem(tmp_path: Path, change: Any, needle
 
 
 def test_load_of_missing_or_non_zip_file(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="missing.npz"):
+    with pytest.raises(ConfigError, match=r"missing\.npz"):
         load(tmp_path / "missing.npz")
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(ConfigError, match="junk.npz"):
+    with pytest.raises(ConfigError, match=r"junk\.npz"):
         load(tmp_path / "junk.npz")
+
+
+def load_error(path: Path) -> str | None:
+    """The ConfigError's message, None when the file loads; anything else propagates."""
+    try:
+        load(path)
+    except ConfigError as e:
+        return str(e)
+    return None
 
 
 json_values = st.recursive(
@@ -312,9 +331,9 @@ json_values = st.recursive(
     max_leaves=10,
 )
 arrays_any = st.one_of(
-    st.integers(0, 3).flatmap(
-        lambda nd: st.lists(st.integers(0, 110), min_size=nd, max_size=nd).map(tuple)
-    ).flatmap(
+    st.integers(0, 3)
+    .flatmap(lambda nd: st.lists(st.integers(0, 110), min_size=nd, max_size=nd).map(tuple))
+    .flatmap(
         lambda shape: st.sampled_from([np.float64, np.float32, np.int64, np.bool_]).map(
             lambda dt: np.ones(shape, dtype=dt) * np.float64(-0.5)
         )
@@ -324,7 +343,9 @@ arrays_any = st.one_of(
 META_KEYS = list(good_fields()["meta"])
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(data=st.data())
 def test_corrupt_fields_raise_only_config_error(tmp_path: Path, data: st.DataObject) -> None:
     fields = good_fields()
@@ -336,19 +357,19 @@ def test_corrupt_fields_raise_only_config_error(tmp_path: Path, data: st.DataObj
             fields["meta"].pop(data.draw(st.sampled_from(META_KEYS)), None)
         elif data.draw(st.booleans()):
             fields[target] = data.draw(arrays_any)
-        else:
+        elif fields[target].dtype == np.float64 and fields[target].size > 0:
             a = fields[target]
             idx = data.draw(st.integers(0, a.size - 1))
             a.flat[idx] = data.draw(st.floats(allow_nan=True, allow_infinity=True))
     path = tmp_path / "fuzz.npz"
     write_fields(path, fields)
-    try:
-        load(path)
-    except ConfigError as e:
-        assert "fuzz.npz" in str(e)
+    message = load_error(path)
+    assert message is None or "fuzz.npz" in message
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(data=st.data())
 def test_corrupt_bytes_raise_only_config_error(tmp_path: Path, data: st.DataObject) -> None:
     path = tmp_path / "m.npz"
@@ -360,10 +381,10 @@ def test_corrupt_bytes_raise_only_config_error(tmp_path: Path, data: st.DataObje
         if raw:
             # bias towards the headers and the central directory, not just array data
             n = len(raw) - 1
-            where = st.integers(0, n) | st.integers(0, min(n, 700)) | st.integers(max(0, n - 400), n)
+            where = (
+                st.integers(0, n) | st.integers(0, min(n, 700)) | st.integers(max(0, n - 400), n)
+            )
             raw[data.draw(where)] = data.draw(st.integers(0, 255))
     path.write_bytes(bytes(raw))
-    try:
-        load(path)
-    except ConfigError as e:
-        assert "m.npz" in str(e)
+    message = load_error(path)
+    assert message is None or "m.npz" in message

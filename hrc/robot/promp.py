@@ -19,7 +19,7 @@ import struct
 import zipfile
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeGuard
 
@@ -138,7 +138,7 @@ class ProMP:
     cov_w: FloatArray
     duration_s: float  # mean demo duration: the default replay duration
     n_basis: int = 15
-    width: float = field(default=1.0 / 14)  # RBF standard deviation on phase
+    width: float = 1.0 / 14  # RBF standard deviation on phase: default_width(15)
     margin: float = 0.0  # centres span [-margin, 1 + margin]
     dims: int = 7
     names: tuple[str, ...] = DEFAULT_NAMES
