@@ -69,6 +69,14 @@ def _cmd_listen(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from hrc.robot.config import load_robot_config  # noqa: PLC0415
+    from hrc.robot.daemon import RobotDaemon  # noqa: PLC0415
+
+    asyncio.run(RobotDaemon(load_robot_config(args.config)).run())
+    return 0
+
+
 def _cmd_bench_inference(args: argparse.Namespace) -> int:
     from pathlib import Path  # noqa: PLC0415
 
@@ -96,6 +104,9 @@ def _cmd_bench_servo(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = base_parser("hrc-robot", "Robot-side daemon: FRAME datagrams -> intent -> arm motion.")
     sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run the robot-side daemon (sim arm)")
+    r.add_argument("--config", required=True, help="robot daemon configuration (TOML)")
+    r.set_defaults(func=_cmd_run)
     d = sub.add_parser("decode-udp", help="decode hrc datagrams in a pcap/pcapng to JSON lines")
     d.add_argument("capture", help="capture with IPv4/UDP records (link type 101)")
     d.add_argument("--port", type=int, default=0, help="only datagrams to or from this port")

@@ -1,0 +1,123 @@
+"""Robot daemon configuration: typed frozen dataclasses loaded from TOML.
+
+Relative paths are taken from the configuration file's folder. Every defect is
+one ``ConfigError`` naming the file and the key (``hrc.settings``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import ipaddress
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from hrc.errors import ConfigError
+from hrc.settings import load_toml
+from hrc.wire import DEFAULT_PORT
+
+
+def _check_host(name: str, host: str) -> None:
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        raise ValueError(f"{name}: {host!r} is not an IP address") from None
+
+
+@dataclass(frozen=True, slots=True)
+class RobotNetworkConfig:
+    """Where the human daemon is, and where this daemon listens."""
+
+    human_host: str = "127.0.0.1"
+    human_port: int = DEFAULT_PORT
+    bind_host: str = "127.0.0.1"
+    #: 0 = any free port (the human daemon learns it from the subscription).
+    bind_port: int = 0
+    lease_ms: int = 3000
+    #: No accepted FRAME for this long = stale input: no new trigger.
+    stale_ms: float = 100.0
+
+    def __post_init__(self) -> None:
+        _check_host("human_host", self.human_host)
+        _check_host("bind_host", self.bind_host)
+        if not 1 <= self.human_port <= 65535:
+            raise ValueError(f"human_port: {self.human_port} is not a UDP port")
+        if not 0 <= self.bind_port <= 65535:
+            raise ValueError(f"bind_port: {self.bind_port} is not a UDP port")
+        if not 100 <= self.lease_ms <= 60_000:
+            raise ValueError("lease_ms: must be in [100, 60000]")
+        if not (math.isfinite(self.stale_ms) and self.stale_ms > 0):
+            raise ValueError("stale_ms: must be positive")
+
+
+@dataclass(frozen=True, slots=True)
+class IntentConfig:
+    """The intent model and the decision policy over its probabilities."""
+
+    model: str = ""
+    #: "" = the model's own default threshold (its metadata).
+    threshold: float | None = None
+    min_time_s: float = 0.06
+    refractory_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.model:
+            raise ValueError("model: the ONNX intent model file is required")
+        if self.threshold is not None and not 0 < self.threshold < 1:
+            raise ValueError(f"threshold: {self.threshold} is outside (0, 1)")
+
+
+@dataclass(frozen=True, slots=True)
+class ResponsesConfig:
+    """The ProMP (``hrc.robot.promp`` .npz) replayed for each gesture; "" = none."""
+
+    wave: str = ""
+    grab: str = ""
+
+    def paths(self) -> dict[str, str]:
+        return {k: v for k, v in (("wave", self.wave), ("grab", self.grab)) if v}
+
+
+@dataclass(frozen=True, slots=True)
+class ArmConfig:
+    kind: Literal["sim"] = "sim"
+
+
+@dataclass(frozen=True, slots=True)
+class ServoConfig:
+    period_ms: float = 4.0
+    #: Ask for SCHED_FIFO and mlockall in the servo process (needs the privileges).
+    realtime: bool = False
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.period_ms <= 100.0:
+            raise ValueError("period_ms: must be in [1, 100]")
+
+
+@dataclass(frozen=True, slots=True)
+class RobotConfig:
+    intent: IntentConfig
+    network: RobotNetworkConfig = field(default_factory=RobotNetworkConfig)
+    responses: ResponsesConfig = field(default_factory=ResponsesConfig)
+    arm: ArmConfig = field(default_factory=ArmConfig)
+    servo: ServoConfig = field(default_factory=ServoConfig)
+
+
+def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
+    """Load and check ``path``; model and response files must exist."""
+    cfg = load_toml(path, RobotConfig)
+    base = Path(path).resolve().parent
+
+    def resolve(key: str, p: str) -> str:
+        q = (base / os.path.expanduser(p)).resolve()
+        if not q.is_file():
+            raise ConfigError(f"file {q} does not exist", source=str(path), key=key)
+        return str(q)
+
+    intent = dataclasses.replace(cfg.intent, model=resolve("intent.model", cfg.intent.model))
+    responses = ResponsesConfig(
+        **{k: resolve(f"responses.{k}", v) for k, v in cfg.responses.paths().items()}
+    )
+    return dataclasses.replace(cfg, intent=intent, responses=responses)

@@ -1,0 +1,228 @@
+"""The robot-side daemon: FRAMEs in, intent decided, responses on the servo process.
+
+One asyncio loop: the UDP socket (subscription renewal and clock pings to the
+human daemon, FRAMEs and CONTROL from it, each validated by ``FrameReceiver``),
+one LSTM step per accepted FRAME, the decision policy, and the supervision of
+the servo process, which owns the arm and runs each response on its own 250 Hz
+deadlines. Stale input, a new human session, or a fault of the servo process
+stop triggers; a dead servo process is never restarted behind the user's back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hrc.errors import TransportError
+from hrc.robot.arm.base import Arm
+from hrc.robot.arm.sim import SimArm
+from hrc.robot.config import RobotConfig
+from hrc.robot.intent.decision import Decision, DecisionPolicy
+from hrc.robot.intent.features import FeatureBuilder
+from hrc.robot.intent.onnx_model import IntentModel
+from hrc.robot.promp import ProMP, load
+from hrc.robot.receiver import AcceptedFrame, FrameReceiver
+from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
+from hrc.robot.subscription import SubscriptionClient
+from hrc.wire import ControlDatagram
+
+log = logging.getLogger("hrc.robot")
+
+
+def sim_arm() -> Arm:
+    """The arm factory for ``[arm] kind = "sim"`` (picklable: runs in the servo process)."""
+    return SimArm()
+
+
+@dataclass
+class RobotState:
+    fault: str = ""
+    running: bool = False
+    decisions: list[Decision] = field(default_factory=list)
+    steps: int = 0
+
+
+class _Udp(asyncio.DatagramProtocol):
+    def __init__(self, daemon: RobotDaemon) -> None:
+        self.daemon = daemon
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.daemon._on_datagram(data, addr, time.monotonic_ns())
+
+
+class RobotDaemon:
+    """``hrc-robot run``."""
+
+    def __init__(
+        self, config: RobotConfig, *, arm_factory: Callable[[], Arm] = sim_arm
+    ) -> None:
+        self.config = config
+        net = config.network
+        self.human = (net.human_host, net.human_port)
+        self.receiver = FrameReceiver(self.human, stale_ns=int(net.stale_ms * 1e6))
+        self.subscription = SubscriptionClient(lease_ms=net.lease_ms)
+        self.model = IntentModel.load(config.intent.model)
+        spec = self.model.spec
+        self.features = FeatureBuilder(spec.mean_array(), spec.std_array())
+        ic = config.intent
+        self.policy = DecisionPolicy(
+            ic.threshold if ic.threshold is not None else spec.threshold,
+            min_time_s=ic.min_time_s,
+            refractory_s=ic.refractory_s,
+            classes=spec.classes,
+            max_gap_s=net.stale_ms / 1e3,
+        )
+        self.responses: dict[str, ProMP] = {
+            g: load(p) for g, p in config.responses.paths().items()
+        }
+        period_ns = int(config.servo.period_ms * 1e6)
+        self.servo = ServoProcess(
+            arm_factory,
+            ServoProcessConfig(period_ns=period_ns, realtime=config.servo.realtime),
+        )
+        self.state = RobotState()
+        self.ready = asyncio.Event()
+        self._stopping = asyncio.Event()
+        self._transport: asyncio.DatagramTransport | None = None
+        self._results_seen = 0
+
+    # -- data path -----------------------------------------------------------------
+
+    def _send(self, data: bytes) -> None:
+        if self._transport is not None:
+            self._transport.sendto(data, self.human)
+
+    def _on_datagram(self, data: bytes, addr: tuple[str, int], recv_ns: int) -> None:
+        got = self.receiver.receive(data, addr, recv_ns)
+        if got is None:
+            return
+        if isinstance(got, ControlDatagram):
+            self.subscription.handle(got, recv_ns)
+            return
+        self._on_frame(got)
+
+    def _on_frame(self, acc: AcceptedFrame) -> None:
+        if acc.new_session or (acc.lost_before > 0 and self._gap(acc)):
+            # A new human session, or a gap the model did not see: start afresh.
+            self.features.reset()
+            self.model.reset()
+            self.policy.reset()
+        x = self.features.from_frame(acc.frame)
+        probs = self.model.step(x)
+        self.state.steps += 1
+        decision = self.policy.feed(
+            acc.frame.t_glove_ns / 1e9, probs, response_running=self._busy()
+        )
+        if decision is not None:
+            self._trigger(decision)
+
+    def _gap(self, acc: AcceptedFrame) -> bool:
+        return acc.lost_before * 0.0115 * 1e3 > self.config.network.stale_ms
+
+    def _busy(self) -> bool:
+        return self.state.running or bool(self.state.fault)
+
+    def _trigger(self, decision: Decision) -> None:
+        traj_model = self.responses.get(decision.gesture)
+        log.info(
+            "decision %s at %.3f s (%s), probabilities %s",
+            decision.gesture,
+            decision.t_s,
+            decision.reason,
+            [round(float(p), 3) for p in decision.probs],
+        )
+        self.state.decisions.append(decision)
+        if traj_model is None:
+            return  # no response configured for this gesture: logged only
+        dt = self.config.servo.period_ms / 1e3
+        traj = np.ascontiguousarray(traj_model.mean_trajectory(dt=dt))
+        self.servo.send_trajectory(traj)
+        self.state.running = True
+
+    # -- life cycle ----------------------------------------------------------------
+
+    def stop(self) -> None:
+        self._stopping.set()
+
+    def status(self) -> dict[str, Any]:
+        rc = self.receiver.counters
+        best = self.subscription.clock.best
+        return {
+            "fault": self.state.fault,
+            "stale": self.receiver.stale(time.monotonic_ns()),
+            "running": self.state.running,
+            "steps": self.state.steps,
+            "decisions": len(self.state.decisions),
+            "frames": rc["frames"],
+            "dropped": {k: v for k, v in rc.items() if k.startswith("drop_")},
+            "lost": rc["lost"],
+            "clock_offset_ns": best.offset_ns if best else None,
+            "rtt_ns": best.rtt_ns if best else None,
+            "servo": self.servo.last_stats,
+        }
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        net = self.config.network
+        try:
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Udp(self), local_addr=(net.bind_host, net.bind_port)
+            )
+        except OSError as exc:
+            raise TransportError(
+                f"cannot bind UDP {net.bind_host}:{net.bind_port}: {exc.strerror or exc}"
+            ) from exc
+        self._transport = transport
+        await asyncio.to_thread(self.servo.start)
+        removers = []
+        if sys.platform != "win32":
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(RuntimeError, ValueError):
+                    loop.add_signal_handler(sig, self.stop)
+                    removers.append(sig)
+        self.ready.set()
+        try:
+            while not self._stopping.is_set():
+                now = time.monotonic_ns()
+                for data in self.subscription.due(now):
+                    self._send(data)
+                self._supervise()
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(self._stopping.wait(), 0.05)
+        finally:
+            for sig in removers:
+                loop.remove_signal_handler(sig)
+            self._send(self.subscription.unsubscribe())
+            transport.close()
+            await asyncio.to_thread(self.servo.close)
+
+    def _supervise(self) -> None:
+        """Heartbeats both ways; a silent servo process is a fault until restarted."""
+        if self.state.fault:
+            return
+        try:
+            self.servo.heartbeat()
+        except (OSError, EOFError):
+            self.state.fault = "servo process gone"
+        else:
+            started = self.servo.last_heartbeat > 0
+            if started and not self.servo.child_alive():
+                self.state.fault = "servo process missed its heartbeat"
+            if not self.servo.process.is_alive():
+                self.state.fault = "servo process exited"
+        if self.state.fault:
+            log.error("%s: refusing triggers until restarted", self.state.fault)
+            self.state.running = False
+            return
+        if len(self.servo.results) > self._results_seen:
+            self._results_seen = len(self.servo.results)
+            self.state.running = False
