@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from hrc.errors import TransportError
+from hrc.glove.message import NOMINAL_PERIOD_S
 from hrc.robot.arm.base import Arm
 from hrc.robot.arm.sim import SimArm
 from hrc.robot.config import RobotConfig
@@ -126,7 +127,9 @@ class RobotDaemon:
             self._trigger(decision)
 
     def _gap(self, acc: AcceptedFrame) -> bool:
-        return acc.lost_before * 0.0115 * 1e3 > self.config.network.stale_ms
+        """Frames lost in a row for longer than the staleness bound: the LSTM's
+        state no longer describes the hand."""
+        return acc.lost_before * NOMINAL_PERIOD_S * 1e3 > self.config.network.stale_ms
 
     def _busy(self) -> bool:
         return self.state.running or bool(self.state.fault)
