@@ -50,7 +50,8 @@ def counting_script(n: int) -> list[Pressures]:
     return [(k % 250, (k // 250) % 250, (k // 62500) % 250, 100, 100) for k in range(n)]
 
 
-def _index(p: tuple[int, ...]) -> int:
+def message_index(p: tuple[int, ...]) -> int:
+    """The k a counting-script message carries."""
     return p[0] + 250 * p[1] + 62500 * p[2]
 
 
@@ -112,7 +113,7 @@ def _latencies(
     out = []
     seen = set()
     for t_ns, p in received:
-        k = _index(p)
+        k = message_index(p)
         if k in sent_at and k not in seen:
             seen.add(k)
             out.append((t_ns / 1e9 - sent_at[k]) * 1e3)

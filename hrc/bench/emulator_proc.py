@@ -12,7 +12,7 @@ import json
 import signal
 import sys
 
-from hrc.bench.daemon import counting_script
+from hrc.bench.daemon import counting_script, message_index
 from hrc.glove.emulator import GloveEmulator
 from hrc.glove.message import NOMINAL_PERIOD_S
 
@@ -27,7 +27,7 @@ async def _main(seconds: float, out: str) -> None:
         print(emu.path, flush=True)
         await stop.wait()
         sent = {
-            str(sum(p * 250**k for k, p in enumerate(m.pressures[:3]))): m.t_sent
+            str(message_index(m.pressures)): m.t_sent
             for m in emu.messages
         }
     with open(out, "w", encoding="utf-8") as f:

@@ -31,11 +31,14 @@ from hrc.glove.config import SerialLinkConfig
 from hrc.glove.message import GloveFrame
 from hrc.glove.source import GloveSource, open_glove_source
 from hrc.human.config import HumanConfig, SimGloveConfig
-from hrc.human.frame_builder import FrameBuilder, MocapSnapshot
+from hrc.human.frame_builder import FrameBuilder
 from hrc.human.latency import LatencyWindow
 from hrc.human.rate import RateMeter
 from hrc.human.session_capture import SessionCapture
 from hrc.human.subscriptions import SubscriberTable
+from hrc.mocap.record import encode_mocap_record
+from hrc.mocap.sample import MocapSample
+from hrc.mocap.source import MocapSource
 from hrc.wire import Hello, Status
 
 log = logging.getLogger("hrc.human")
@@ -107,9 +110,9 @@ class HumanDaemon:
         self._local: tuple[str, int] = (net.bind_host, net.bind_port)
         self._stopping = asyncio.Event()
         self._glove: GloveSource | None = None
-        self._mocap: Any = None
+        self._mocap: MocapSource | None = None
         self._emulator: Any = None
-        self._latest_mocap: MocapSnapshot | None = None
+        self._latest_mocap: MocapSample | None = None
         self.ready = asyncio.Event()
         #: Set once any robot holds a lease (an as-fast-as-possible replay waits for it).
         self.subscribed = asyncio.Event()
@@ -180,14 +183,11 @@ class HumanDaemon:
 
     # -- data path -------------------------------------------------------------
 
-    def on_mocap(self, sample: Any) -> None:
+    def on_mocap(self, sample: MocapSample) -> None:
         """A new mocap sample (hrc.mocap.MocapSample): keep it as the newest."""
-        snap = MocapSnapshot(sample.t_ns, sample.frame, sample.positions, sample.states)
-        self._latest_mocap = snap
+        self._latest_mocap = sample
         self.stats.mocap.tick(sample.t_ns)
         if self.capture is not None:
-            from hrc.mocap.record import encode_mocap_record  # noqa: PLC0415
-
             self.capture.mocap(sample.t_ns, encode_mocap_record(sample))
 
     def on_glove_frame(self, frame: GloveFrame) -> None:
@@ -339,7 +339,7 @@ class HumanDaemon:
             self._glove = open_glove_source(glove_cfg, self.on_glove_frame)
         tasks.append(asyncio.create_task(self._glove.run(), name="glove"))
 
-    def _open_mocap(self, schedule: Any) -> Any:
+    def _open_mocap(self, schedule: Any) -> MocapSource | None:
         cfg = self.config
         if cfg.mocap.kind == "sim":
             from hrc.mocap.sim import SimMocapSource  # noqa: PLC0415

@@ -8,27 +8,17 @@ it is. A missing or stale mocap sample is flagged, never hidden.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Final
 
 from hrc.fingers import N_FINGERS
 from hrc.glove.message import GloveFrame
+from hrc.mocap.sample import MocapSample
 from hrc.wire import FrameDatagram, FrameFlags, MarkerState, encode_frame
 from hrc.wire.trailer import CRC32, Trailer
 
 _LOST: Final = (MarkerState.LOST,) * N_FINGERS
 _ZERO: Final = (0.0,) * (3 * N_FINGERS)
 _U32: Final = 0xFFFFFFFF
-
-
-@dataclass(frozen=True, slots=True)
-class MocapSnapshot:
-    """What the FRAME needs of a mocap sample (hrc.mocap's MocapSample has these)."""
-
-    t_ns: int
-    frame: int
-    positions: tuple[float, ...]
-    states: tuple[MarkerState, ...]
 
 
 class FrameBuilder:
@@ -48,7 +38,7 @@ class FrameBuilder:
         self,
         glove: GloveFrame,
         t_glove_ns: int,
-        mocap: MocapSnapshot | None,
+        mocap: MocapSample | None,
         t_send_ns: int,
     ) -> tuple[FrameDatagram, bytes]:
         self.seq = (self.seq + 1) & _U32
