@@ -37,6 +37,13 @@ LAYERS: dict[str, int] = {
     "hrc.human": 3,
     "hrc.robot": 3,
     "hrc.train": 3,
+    "hrc.xarm": 2,
+    "hrc.xarm.wire": 1,
+    "hrc.xarm.controller": 1,
+    "hrc.xarm.record": 1,
+    "hrc.demos": 3,
+    "hrc.demos.format": 1,
+    "hrc.learn": 3,
     "hrc.cli": 4,
 }
 HUMAN_SIDE = (

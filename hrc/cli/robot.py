@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from hrc.cli import robot_arm, robot_demos, robot_train
 from hrc.cli.common import base_parser, print_json, run_main
 from hrc.errors import DecodeError
 
@@ -128,6 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--rt", action="store_true", help="SCHED_FIFO + mlockall for the run")
     bs.add_argument("--json", help="write the results as JSON here")
     bs.set_defaults(func=_cmd_bench_servo)
+    for topic in (robot_arm, robot_demos, robot_train):
+        topic.register(sub, bsub)
     return p
 
 
