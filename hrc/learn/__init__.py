@@ -1,0 +1,2 @@
+"""Learning from demonstrations without torch: labelled sequences, evaluation, reports
+(docs/training.md). Training itself (torch) lives in ``hrc.train``."""
