@@ -1,10 +1,180 @@
-"""hrc-robot subcommands: train (registered by hrc.cli.robot)."""
+"""hrc-robot subcommands: train-intent, eval-intent (registered by hrc.cli.robot).
+
+Everything heavy is imported inside the commands: torch only for train-intent,
+and hrc.demos only when demonstrations are read.
+"""
 
 from __future__ import annotations
 
+import argparse
+import sys
 from typing import Any
+
+from hrc.cli.common import print_json
+from hrc.errors import ConfigError
+
+#: The daemon's default staleness bound (network.stale_ms): a longer gap resets the state.
+DEFAULT_MAX_GAP_MS = 100.0
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}"
+        ) from None
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers, got {text!r}"
+        ) from None
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from hrc.learn.demo_sequences import load_sequences  # noqa: PLC0415
+    from hrc.learn.sequences import classes_from_labels, encode_labels  # noqa: PLC0415
+    from hrc.train.export import export_intent  # noqa: PLC0415
+    from hrc.train.intent import TrainConfig, train_intent  # noqa: PLC0415
+    from hrc.train.progress import ProgressBar  # noqa: PLC0415
+
+    overrides: dict[str, Any] = {
+        k: v
+        for k, v in {
+            "sizes": args.sizes,
+            "dropouts": args.dropouts,
+            "lr": args.lr,
+            "epochs": args.epochs,
+            "patience": args.patience,
+            "batch_size": args.batch_size,
+            "tbptt_steps": args.tbptt,
+            "seed": args.seed,
+            "val_fraction": args.val_fraction,
+            "threads": args.threads,
+            "threshold": args.threshold,
+        }.items()
+        if v is not None
+    }
+    if args.small:
+        cfg = TrainConfig.small(**overrides)
+    else:
+        if "sizes" in overrides and "dropouts" not in overrides:
+            overrides["dropouts"] = None  # the thesis' 0.2 then 0.3 for the new depth
+        cfg = TrainConfig(**overrides)
+    seqs, groups = load_sequences(args.demos, args.max_gap_ms / 1e3)
+    classes = classes_from_labels(s.labels for s in seqs)
+    data = [(s.features, encode_labels(s.labels, classes, source=s.name)) for s in seqs]
+    progress = None if args.quiet else ProgressBar(cfg.epochs, sys.stderr)
+    trained = train_intent(data, classes, groups, cfg, progress=progress)
+    held = [seqs[i].features for i in trained.val_indices] or [s.features for s in seqs]
+    report = export_intent(trained, args.output, held_out=held)
+    h = trained.history
+    best = next(e for e in h.epochs if e.epoch == h.best_epoch)
+    print_json(
+        {
+            "model": str(report.path),
+            "history": str(report.history_path),
+            "classes": list(classes),
+            "layers": list(cfg.sizes),
+            "params_keras": h.n_params_keras,
+            "params_torch": h.n_params_torch,
+            "sequences": len(seqs),
+            "train_demos": len(h.train_groups),
+            "val_demos": len(h.val_groups),
+            "epochs": len(h.epochs),
+            "best_epoch": h.best_epoch,
+            "train_loss": best.train_loss,
+            "val_loss": best.val_loss,
+            "val_accuracy": best.val_accuracy,
+            "parity_max_abs_diff": report.max_abs_diff,
+            "parity_steps": report.n_steps,
+            "parity_on": "validation demos" if trained.val_indices else "training demos",
+        }
+    )
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from hrc.learn.demo_sequences import load_sequences  # noqa: PLC0415
+    from hrc.learn.evaluate import evaluate, write_report  # noqa: PLC0415
+    from hrc.learn.report import report_dict  # noqa: PLC0415
+    from hrc.robot.intent.decision import DecisionConfig  # noqa: PLC0415
+    from hrc.robot.intent.onnx_model import IntentModel  # noqa: PLC0415
+
+    spec = IntentModel.load(args.model).spec
+    cfg = DecisionConfig(
+        threshold=args.threshold if args.threshold is not None else spec.threshold,
+        min_time_s=args.min_time_s,
+        refractory_s=args.refractory_s,
+        classes=spec.classes,
+        max_gap_s=args.max_gap_ms / 1e3,
+    )
+    # Whole demonstrations: evaluate() applies the daemon's gap rule itself.
+    seqs, _ = load_sequences(args.demos, float("inf"))
+    report = evaluate(args.model, seqs, cfg)
+    files = write_report(report, args.out)
+    d = report_dict(report)
+    print_json(
+        {
+            "report": [str(f) for f in files],
+            "frame_accuracy": d["frame_accuracy"],
+            "gestures": len(report.gestures),
+            "detected": sum(e.detected for e in report.gestures),
+            "false_triggers": d["false_triggers"],
+            "false_triggers_per_min": d["false_triggers_per_min"],
+            "median_latency_s": d["median_latency_s"],
+            "goals_passed": all(g.passed for g in report.goals),
+        }
+    )
+    if args.check and not all(g.passed for g in report.goals):
+        failed = ", ".join(g.name for g in report.goals if not g.passed)
+        raise ConfigError(f"goals not met: {failed} (see {files[0]})")
+    return 0
 
 
 def register(sub: Any, bench: Any) -> None:
-    """Add this topic's subcommands to ``sub`` and its benchmarks to ``bench``."""
-    del sub, bench
+    """Add this topic's subcommands to ``sub`` (no benchmarks)."""
+    del bench
+    t = sub.add_parser(
+        "train-intent",
+        help="train the intent LSTM on labelled demonstrations and export the ONNX step model",
+    )
+    t.add_argument("demos", nargs="+", help="demonstration folders, or folders of them")
+    t.add_argument("-o", "--output", required=True, help="model file to write (.onnx)")
+    t.add_argument("--small", action="store_true", help="a small fast model (tests, CI)")
+    t.add_argument("--sizes", type=_ints, help="LSTM sizes, e.g. 32,16 (default: thesis)")
+    t.add_argument("--dropouts", type=_floats, help="input dropout per layer, e.g. 0.2,0.3")
+    t.add_argument("--epochs", type=int)
+    t.add_argument("--patience", type=int, help="epochs without a better validation loss")
+    t.add_argument("--lr", type=float, help="Adam learning rate")
+    t.add_argument("--batch-size", type=int, help="sequences per update")
+    t.add_argument("--tbptt", type=int, help="truncated-BPTT window in frames (0: whole)")
+    t.add_argument("--seed", type=int)
+    t.add_argument("--val-fraction", type=float, help="share of demonstrations held out")
+    t.add_argument("--threads", type=int, help="torch threads (default 2)")
+    t.add_argument("--threshold", type=float, help="default trigger threshold stored in the model")
+    t.add_argument(
+        "--max-gap-ms",
+        type=float,
+        default=DEFAULT_MAX_GAP_MS,
+        help="cut demonstrations where the glove time jumps by more (the daemon's stale_ms)",
+    )
+    t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser(
+        "eval-intent", help="evaluate an intent model on labelled demonstrations (report)"
+    )
+    e.add_argument("model", help="intent model (.onnx)")
+    e.add_argument("demos", nargs="+", help="demonstration folders, or folders of them")
+    e.add_argument("--out", required=True, help="report folder (report.md, report.json, PNGs)")
+    e.add_argument("--threshold", type=float, help="default: the model's")
+    e.add_argument("--min-time-s", type=float, default=0.06)
+    e.add_argument("--refractory-s", type=float, default=1.0)
+    e.add_argument("--max-gap-ms", type=float, default=DEFAULT_MAX_GAP_MS)
+    e.add_argument("--check", action="store_true", help="exit 2 unless every goal is met")
+    e.set_defaults(func=_cmd_eval)
