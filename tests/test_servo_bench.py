@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from hrc.bench import servo
 
 CYCLICTEST_OUT = """# /dev/cpu_dma_latency set to 0us
@@ -45,3 +47,18 @@ def test_trajectory_inside_limits():
     traj = servo.trajectory(2.0)
     assert traj.shape == (500, 7)
     assert abs(traj[0, 0] - traj[1, 0]) < 1e-5  # starts at rest
+
+
+def test_host_comparison_interleaves_and_takes_ratios():
+    h = servo.host_comparison(rounds=2, slice_s=0.1)
+    ours = h["ours_us"]
+    assert ours["n"] >= 2 * 20  # every wake-up of both slices, approach ticks included
+    assert 0 <= ours["p50"] <= ours["p99"] <= ours["p99.9"] <= ours["max"]
+    if "cyclictest_us" in h:  # rt-tests installed
+        host = h["cyclictest_us"]
+        assert host["n"] == 2 * 25
+        assert h["ratio_p99"] == pytest.approx(ours["p99"] / host["p99"])
+        assert h["within_1_2x"] == (h["ratio_p99"] <= 1.2 and h["ratio_p99.9"] <= 1.2)
+        assert "within 1.2x" in servo._host_lines(h)
+    else:
+        assert isinstance(h["cyclictest"], str)

@@ -25,7 +25,7 @@ import numpy.typing as npt
 
 from hrc.bench.stats import summary
 from hrc.robot.arm.sim import SimArm
-from hrc.robot.servo.clock import ABSOLUTE_SLEEP, realtime_setup
+from hrc.robot.servo.clock import ABSOLUTE_SLEEP, MonotonicClock, realtime_setup
 from hrc.robot.servo.limits import JointLimits
 from hrc.robot.servo.loop import ServoLoop, thesis_loop
 from hrc.robot.servo.stats import ServoStats
@@ -114,6 +114,97 @@ def _ours(traj: npt.NDArray[np.float64]) -> LoopResult:
     return replace(out, skipped_ticks=res.skipped_ticks)
 
 
+class _RecordingClock(MonotonicClock):
+    """Our loop's clock, keeping every wake-up lateness exactly (the stats'
+    log histogram is ~9 % coarse; a ratio against cyclictest needs better)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.lateness_ns: list[int] = []
+        self._deadline: int | None = None
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        super().sleep_until(deadline_ns)
+        self._deadline = deadline_ns
+
+    def now_ns(self) -> int:
+        now = super().now_ns()
+        if self._deadline is not None:
+            self.lateness_ns.append(now - self._deadline)
+            self._deadline = None
+        return now
+
+
+def _percentiles_us(values_ns: list[int] | npt.NDArray[np.int64]) -> dict[str, float]:
+    a = np.asarray(values_ns, dtype=np.float64) / 1e3
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "p99.9": float(np.percentile(a, 99.9)),
+        "max": float(a.max()),
+        "over_1ms_pct": float(100.0 * np.mean(a > 1000.0)),
+        "n": float(len(a)),
+    }
+
+
+def _cyclictest_samples(seconds: float) -> list[int] | str:
+    """cyclictest's latencies (us) for one slice, from its 1 us histogram."""
+    exe = shutil.which("cyclictest")
+    if exe is None:
+        return "not installed"
+    loops = max(1, round(seconds * 1e9 / PERIOD_NS))
+    cmd = [exe, "-t1", "-p80", "-i4000", "-l", str(loops), "-q", "-h", "100000"]
+    try:
+        done = subprocess.run(  # noqa: S603 - fixed arguments, a found executable
+            cmd, capture_output=True, text=True, timeout=seconds + 30, check=False
+        )
+    except subprocess.TimeoutExpired:
+        return "timed out"
+    if done.returncode != 0:
+        return f"failed: {done.stderr.strip()[:200]}"
+    out: list[int] = []
+    for line in done.stdout.splitlines():
+        m = re.match(r"^(\d+)\s+(\d+)\s*$", line)
+        if m:
+            out.extend([int(m.group(1))] * int(m.group(2)))
+    over = re.search(r"# Histogram Overflows:\s*(\d+)", done.stdout)
+    mx = re.search(r"# Max Latencies:\s*(\d+)", done.stdout)
+    if over and mx:
+        out.extend([int(mx.group(1))] * int(over.group(1)))  # bounded only by the max
+    return out
+
+
+def host_comparison(rounds: int = 10, slice_s: float = 1.0) -> dict[str, Any]:
+    """Our loop and cyclictest at the same priority in alternating slices, so
+    both see the same host; wake-up lateness of each, and our p99/p99.9 as a
+    ratio of cyclictest's (the goal: within 1.2x)."""
+    clock = _RecordingClock()
+    cyc: list[int] = []
+    traj = trajectory(slice_s)
+    note = ""
+    for _ in range(rounds):
+        arm = SimArm(q0=traj[0])
+        ServoLoop(arm, JointLimits(), PERIOD_NS, clock=clock).run_trajectory(
+            traj, stop_event=threading.Event()
+        )
+        got = _cyclictest_samples(slice_s)
+        if isinstance(got, str):
+            note = got
+            break
+        cyc.extend(got)
+    ours = _percentiles_us(clock.lateness_ns)
+    out: dict[str, Any] = {"rounds": rounds, "slice_s": slice_s, "ours_us": ours}
+    if note or not cyc:
+        out["cyclictest"] = note or "no samples"
+        return out
+    host = _percentiles_us(np.asarray(cyc, dtype=np.int64) * 1000)
+    out["cyclictest_us"] = host
+    for q in ("p50", "p99", "p99.9"):
+        out[f"ratio_{q}"] = ours[q] / host[q] if host[q] > 0 else float("inf")
+    out["within_1_2x"] = out["ratio_p99"] <= 1.2 and out["ratio_p99.9"] <= 1.2
+    return out
+
+
 def _thesis(traj: npt.NDArray[np.float64]) -> LoopResult:
     arm = SimArm(q0=traj[0])
     w0, c0 = time.monotonic(), time.process_time()
@@ -178,8 +269,11 @@ def cyclictest(seconds: float) -> dict[str, float] | str:
     return parse_cyclictest(done.stdout)
 
 
-def run(seconds: float = 10.0, load: bool = False, *, rt: bool = False) -> dict[str, Any]:
-    """Both loops for ``seconds`` each (same trajectory), then cyclictest."""
+def run(
+    seconds: float = 10.0, load: bool = False, *, rt: bool = False, rounds: int = 0
+) -> dict[str, Any]:
+    """Both loops for ``seconds`` each (same trajectory), then cyclictest; with
+    ``rounds``, the interleaved host comparison as well."""
     busy = None
     if load:
         busy = subprocess.Popen([sys.executable, "-c", _BUSY])  # noqa: S603
@@ -189,6 +283,7 @@ def run(seconds: float = 10.0, load: bool = False, *, rt: bool = False) -> dict[
         ours = _ours(traj)
         thesis = _thesis(traj)
         cyc = cyclictest(seconds)
+        host = host_comparison(rounds) if rounds > 0 else None
     finally:
         if busy is not None:
             busy.kill()
@@ -201,6 +296,7 @@ def run(seconds: float = 10.0, load: bool = False, *, rt: bool = False) -> dict[
         "realtime": setup,
         "loops": [asdict(ours), asdict(thesis)],
         "cyclictest": cyc,
+        "host_comparison": host,
     }
 
 
@@ -235,9 +331,35 @@ def format_table(result: dict[str, Any]) -> str:
         )
     else:
         lines.append(f"cyclictest: {cyc}")
+    host = result.get("host_comparison")
+    if host:
+        lines.append(_host_lines(host))
     lines.append(
         "period error and lateness in us; empty = 4 ms windows without a command; "
         "paused = ticks the loop waited out after stalls (slip = paused x 4 ms + < 1 tick)"
+    )
+    return "\n".join(lines)
+
+
+def _host_lines(host: dict[str, Any]) -> str:
+    def row(name: str, d: dict[str, float]) -> str:
+        return (
+            f"{name:<30} {d['p50']:>8.1f} {d['p99']:>8.1f} {d['p99.9']:>8.1f} "
+            f"{d['max']:>9.1f} {d['over_1ms_pct']:>8.2f} {int(d['n']):>7}"
+        )
+
+    lines = [
+        f"wake-up lateness, {host['rounds']} alternating {host['slice_s']:g} s slices (us)",
+        f"{'':<30} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9} {'>1ms %':>8} {'n':>7}",
+        row("absolute deadlines", host["ours_us"]),
+    ]
+    if "cyclictest_us" not in host:
+        lines.append(f"cyclictest: {host['cyclictest']}")
+        return "\n".join(lines)
+    lines.append(row("cyclictest FIFO 80, 4 ms", host["cyclictest_us"]))
+    lines.append(
+        f"ours / cyclictest: p50 {host['ratio_p50']:.2f}x, p99 {host['ratio_p99']:.2f}x, "
+        f"p99.9 {host['ratio_p99.9']:.2f}x; within 1.2x: {'yes' if host['within_1_2x'] else 'no'}"
     )
     return "\n".join(lines)
 

@@ -95,7 +95,7 @@ def _cmd_bench_servo(args: argparse.Namespace) -> int:
 
     from hrc.bench import servo  # noqa: PLC0415
 
-    result = servo.run(seconds=args.seconds, load=args.load, rt=args.rt)
+    result = servo.run(seconds=args.seconds, load=args.load, rt=args.rt, rounds=args.rounds)
     print(servo.format_table(result))
     if args.json:
         Path(args.json).write_text(servo.to_json(result) + "\n", encoding="utf-8")
@@ -127,6 +127,12 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--seconds", type=float, default=10.0)
     bs.add_argument("--load", action="store_true", help="keep one core busy while measuring")
     bs.add_argument("--rt", action="store_true", help="SCHED_FIFO + mlockall for the run")
+    bs.add_argument(
+        "--rounds",
+        type=int,
+        default=0,
+        help="then N alternating 1 s slices of our loop and cyclictest (the p99 ratio)",
+    )
     bs.add_argument("--json", help="write the results as JSON here")
     bs.set_defaults(func=_cmd_bench_servo)
     for topic in (robot_arm, robot_demos, robot_train):
