@@ -81,8 +81,37 @@ class ResponsesConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class ArmConfig:
+class SimArmConfig:
+    """A kinematic xArm 6 in this process tree (no hardware)."""
+
     kind: Literal["sim"] = "sim"
+
+
+@dataclass(frozen=True, slots=True)
+class XArmConfig:
+    """A UFactory xArm (or ``hrc-robot sim-arm``) through xarm-python-sdk."""
+
+    kind: Literal["xarm"] = "xarm"
+    host: str = "192.168.1.185"
+    #: 0 = the SDK's own port (502 control, 30001/30002/30003 reports).
+    control_port: int = 0
+    report_port: int = 0
+    report_real_port: int = 0
+    report_normal_port: int = 0
+    gripper: bool = True
+    gripper_speed: float = 5000.0
+    ready_timeout_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        _check_host("host", self.host)
+        for name in ("control_port", "report_port", "report_real_port", "report_normal_port"):
+            if not 0 <= getattr(self, name) <= 65535:
+                raise ValueError(f"{name}: {getattr(self, name)} is not a TCP port")
+        if not (math.isfinite(self.ready_timeout_s) and self.ready_timeout_s > 0):
+            raise ValueError("ready_timeout_s: must be positive")
+
+
+ArmConfig = SimArmConfig | XArmConfig
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,7 +130,7 @@ class RobotConfig:
     intent: IntentConfig
     network: RobotNetworkConfig = field(default_factory=RobotNetworkConfig)
     responses: ResponsesConfig = field(default_factory=ResponsesConfig)
-    arm: ArmConfig = field(default_factory=ArmConfig)
+    arm: ArmConfig = field(default_factory=SimArmConfig)
     servo: ServoConfig = field(default_factory=ServoConfig)
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from hrc.errors import TransportError
 from hrc.glove.message import NOMINAL_PERIOD_S
 from hrc.robot.arm.base import Arm
-from hrc.robot.arm.sim import SimArm
+from hrc.robot.arm.factory import arm_factory as factory_for
 from hrc.robot.config import RobotConfig
 from hrc.robot.intent.decision import Decision, DecisionPolicy
 from hrc.robot.intent.features import FeatureBuilder
@@ -37,11 +37,6 @@ from hrc.robot.subscription import SubscriptionClient
 from hrc.wire import ControlDatagram
 
 log = logging.getLogger("hrc.robot")
-
-
-def sim_arm() -> Arm:
-    """The arm factory for ``[arm] kind = "sim"`` (picklable: runs in the servo process)."""
-    return SimArm()
 
 
 @dataclass
@@ -64,7 +59,7 @@ class RobotDaemon:
     """``hrc-robot run``."""
 
     def __init__(
-        self, config: RobotConfig, *, arm_factory: Callable[[], Arm] = sim_arm
+        self, config: RobotConfig, *, arm_factory: Callable[[], Arm] | None = None
     ) -> None:
         self.config = config
         net = config.network
@@ -85,16 +80,23 @@ class RobotDaemon:
         self.responses: dict[str, ProMP] = {
             g: load(p) for g, p in config.responses.paths().items()
         }
-        period_ns = int(config.servo.period_ms * 1e6)
-        self.servo = ServoProcess(
-            arm_factory,
-            ServoProcessConfig(period_ns=period_ns, realtime=config.servo.realtime),
-        )
+        self._arm_factory = arm_factory or factory_for(config.arm)
+        self.servo = self._new_servo()
         self.state = RobotState()
         self.ready = asyncio.Event()
         self._stopping = asyncio.Event()
         self._transport: asyncio.DatagramTransport | None = None
         self._results_seen = 0
+        self._recoveries_seen = 0
+        self._recover_requested = False
+        self._arm_fault = False
+
+    def _new_servo(self) -> ServoProcess:
+        period_ns = int(self.config.servo.period_ms * 1e6)
+        return ServoProcess(
+            self._arm_factory,
+            ServoProcessConfig(period_ns=period_ns, realtime=self.config.servo.realtime),
+        )
 
     # -- data path -----------------------------------------------------------------
 
@@ -156,6 +158,35 @@ class RobotDaemon:
     def stop(self) -> None:
         self._stopping.set()
 
+    def recover(self) -> None:
+        """The operator's acknowledgement of a fault (SIGHUP, ``systemctl reload``):
+        restart a dead servo process, or run the arm's recovery sequence."""
+        self._recover_requested = True
+
+    async def _recover(self) -> None:
+        self._recover_requested = False
+        fault = self.state.fault
+        if not fault:
+            log.info("recover: no fault")
+            return
+        if self.servo.process.is_alive() and self.servo.child_alive():
+            log.warning("recover: %s: running the arm's recovery sequence", fault)
+            self.servo.recover()
+            return  # the answer arrives with the heartbeats (_supervise)
+        log.warning("recover: %s: restarting the servo process", fault)
+        await asyncio.to_thread(self.servo.close)
+        self.servo = self._new_servo()
+        self._results_seen = 0
+        self._recoveries_seen = 0
+        try:
+            await asyncio.to_thread(self.servo.start)
+        except (TransportError, TimeoutError) as exc:
+            self.state.fault = f"servo process restart failed: {exc}"
+            log.error("%s", self.state.fault)
+            return
+        self.state.fault, self._arm_fault = "", False
+        log.warning("recover: servo process restarted; triggers allowed again")
+
     def status(self) -> dict[str, Any]:
         rc = self.receiver.counters
         best = self.subscription.clock.best
@@ -188,9 +219,13 @@ class RobotDaemon:
         await asyncio.to_thread(self.servo.start)
         removers = []
         if sys.platform != "win32":
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig, handler in (
+                (signal.SIGINT, self.stop),
+                (signal.SIGTERM, self.stop),
+                (signal.SIGHUP, self.recover),
+            ):
                 with contextlib.suppress(RuntimeError, ValueError):
-                    loop.add_signal_handler(sig, self.stop)
+                    loop.add_signal_handler(sig, handler)
                     removers.append(sig)
         self.ready.set()
         try:
@@ -199,6 +234,8 @@ class RobotDaemon:
                 for data in self.subscription.due(now):
                     self._send(data)
                 self._supervise()
+                if self._recover_requested:
+                    await self._recover()
                 with contextlib.suppress(asyncio.TimeoutError):
                     await asyncio.wait_for(self._stopping.wait(), 0.05)
         finally:
@@ -209,23 +246,36 @@ class RobotDaemon:
             await asyncio.to_thread(self.servo.close)
 
     def _supervise(self) -> None:
-        """Heartbeats both ways; a silent servo process is a fault until restarted."""
-        if self.state.fault:
-            return
+        """Heartbeats both ways; a silent servo process is a fault until restarted,
+        an arm error a fault until recovered."""
+        if self.state.fault and not self._arm_fault:
+            return  # the servo process is gone: nothing to hear from
         try:
             self.servo.heartbeat()
         except (OSError, EOFError):
-            self.state.fault = "servo process gone"
+            lost = "servo process gone"
         else:
-            started = self.servo.last_heartbeat > 0
-            if started and not self.servo.child_alive():
-                self.state.fault = "servo process missed its heartbeat"
+            lost = ""
+            if self.servo.last_heartbeat > 0 and not self.servo.child_alive():
+                lost = "servo process missed its heartbeat"
             if not self.servo.process.is_alive():
-                self.state.fault = "servo process exited"
-        if self.state.fault:
-            log.error("%s: refusing triggers until restarted", self.state.fault)
+                lost = "servo process exited"
+        if lost:
+            self.state.fault, self._arm_fault = lost, False
             self.state.running = False
+            log.error("%s: refusing triggers until restarted (SIGHUP)", lost)
             return
-        if len(self.servo.results) > self._results_seen:
-            self._results_seen = len(self.servo.results)
+        for result in self.servo.results[self._results_seen :]:
             self.state.running = False
+            if result.arm_error != 0:
+                self.state.fault = f"arm error {result.arm_error}: {result.arm_message}"
+                self._arm_fault = True
+                log.error("%s: refusing triggers until recovered (SIGHUP)", self.state.fault)
+        self._results_seen = len(self.servo.results)
+        for code, message in self.servo.recoveries[self._recoveries_seen :]:
+            if code == 0:
+                log.warning("recover: the arm is back in servo mode; triggers allowed again")
+                self.state.fault, self._arm_fault = "", False
+            else:
+                log.error("recover failed (code %s): %s", code, message)
+        self._recoveries_seen = len(self.servo.recoveries)

@@ -43,6 +43,11 @@ class Arm(ABC):
         """Stop motion now."""
 
     @abstractmethod
+    def recover(self) -> None:
+        """Clear the controller's error and return to servo mode (an explicit step:
+        nothing recovers behind the user's back)."""
+
+    @abstractmethod
     def close(self) -> None:
         """Release the connection."""
 

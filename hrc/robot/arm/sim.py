@@ -118,6 +118,9 @@ class SimArm(Arm):
         self._code = 0
         self.stopped = False
 
+    def recover(self) -> None:
+        self.clean_error()
+
     @property
     def error_code(self) -> int:
         return self._code

@@ -54,6 +54,7 @@ class RunResult:
     arm_error: int  # the arm's error code when it ended, 0 when none
     duration_ns: int
     t0_ns: int  # the grid: deadline k is t0_ns + k * period_ns
+    arm_message: str = ""  # the arm's last fault when arm_error != 0
 
 
 @contextmanager
@@ -166,7 +167,14 @@ class ServoLoop:
             arm_error=self.arm.error_code,
             duration_ns=clock.now_ns() - t0,
             t0_ns=t0,
+            arm_message=self._arm_message(),
         )
+
+    def _arm_message(self) -> str:
+        if self.arm.error_code == 0:
+            return ""
+        errors = self.arm.errors
+        return errors[-1].message if errors else f"arm error {self.arm.error_code}"
 
     def _wait_tick(self, t0: int, k: int) -> tuple[int, int]:
         """Sleep to deadline k; after a stall, to the first deadline still ahead.

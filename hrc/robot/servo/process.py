@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from hrc.errors import TransportError
 from hrc.robot.arm.base import Arm
 from hrc.robot.servo.clock import realtime_setup
 from hrc.robot.servo.limits import JointLimits
@@ -72,8 +73,8 @@ def _watchdog(
         except (OSError, EOFError):
             break
         last_seen = time.monotonic()
-        if msg[0] == "trajectory":
-            jobs.put(msg[1])
+        if msg[0] in ("trajectory", "recover"):
+            jobs.put(msg)
         elif msg[0] == "stop":
             stop.set()
         elif msg[0] == "exit":
@@ -85,7 +86,13 @@ def _watchdog(
 def _child_main(conn: Connection, arm_factory: Callable[[], Arm], cfg: ServoProcessConfig) -> None:
     rt = realtime_setup(cfg.priority, cfg.cpu) if cfg.realtime else {}
     arm = arm_factory()
-    arm.connect()
+    try:
+        arm.connect()
+    except Exception as exc:  # reported to the parent, which raises it  # noqa: BLE001
+        with contextlib.suppress(OSError, EOFError):
+            conn.send(("failed", f"{type(exc).__name__}: {exc}"))
+        arm.close()
+        return
     stats = ServoStats()
     loop = ServoLoop(arm, cfg.limits, cfg.period_ns, stats)
     send_lock = threading.Lock()
@@ -101,19 +108,31 @@ def _child_main(conn: Connection, arm_factory: Callable[[], Arm], cfg: ServoProc
     dog.start()
     try:
         while True:
-            traj = jobs.get()
-            if traj is None:
+            job = jobs.get()
+            if job is None:
                 break
-            stop.clear()
-            result = loop.run_trajectory(np.asarray(traj), stop_event=stop)
+            if job[0] == "recover":
+                reply: tuple[Any, ...] = _recover(arm)
+            else:
+                stop.clear()
+                reply = ("result", loop.run_trajectory(np.asarray(job[1]), stop_event=stop))
             with send_lock:
                 try:
-                    conn.send(("result", result))
+                    conn.send(reply)
                 except (OSError, EOFError):
                     break
     finally:
         arm.stop()
         arm.close()
+
+
+def _recover(arm: Arm) -> tuple[str, tuple[int, str]]:
+    """Run the arm's recovery sequence; reply with the error code left (0 = ok)."""
+    try:
+        arm.recover()
+    except Exception as exc:  # reported, never fatal to the servo process  # noqa: BLE001
+        return ("recovered", (arm.error_code or -1, f"{type(exc).__name__}: {exc}"))
+    return ("recovered", (arm.error_code, ""))
 
 
 class ServoProcess:
@@ -131,6 +150,7 @@ class ServoProcess:
         self.last_heartbeat = 0.0
         self.last_stats: dict[str, object] = {}
         self.results: list[Any] = []
+        self.recoveries: list[tuple[int, str]] = []
         self.realtime: dict[str, bool | str] = {}
 
     def start(self, timeout_s: float = 30.0) -> None:
@@ -138,15 +158,21 @@ class ServoProcess:
         self.process.start()
         if not self._conn.poll(timeout_s):
             raise TimeoutError("servo process did not start")
-        kind, rt = self._conn.recv()
-        assert kind == "ready"
-        self.realtime = rt
+        kind, payload = self._conn.recv()
+        if kind == "failed":
+            self.process.join(5.0)
+            raise TransportError(f"servo process: arm did not connect: {payload}")
+        self.realtime = payload
 
     def send_trajectory(self, traj: np.ndarray[Any, Any]) -> None:
         self._conn.send(("trajectory", np.asarray(traj, dtype=np.float64)))
 
     def stop_motion(self) -> None:
         self._conn.send(("stop",))
+
+    def recover(self) -> None:
+        """Ask for the arm's recovery sequence; the answer lands in ``recoveries``."""
+        self._conn.send(("recover",))
 
     def heartbeat(self) -> None:
         """Call at least every ``heartbeat_s``; also drains the child's messages."""
@@ -158,6 +184,8 @@ class ServoProcess:
                 self.last_stats = payload
             elif kind == "result":
                 self.results.append(payload)
+            elif kind == "recovered":
+                self.recoveries.append(payload)
 
     def child_alive(self) -> bool:
         return time.monotonic() - self.last_heartbeat < self.config.parent_timeout_s
