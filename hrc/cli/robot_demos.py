@@ -204,6 +204,62 @@ def _cmd_plot_promp(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_record(args: argparse.Namespace) -> int:
+    import asyncio  # noqa: PLC0415
+    import signal  # noqa: PLC0415
+
+    from hrc.demos.format import write_demo  # noqa: PLC0415
+    from hrc.robot.config import RobotNetworkConfig, SimArmConfig, load_robot_config  # noqa: PLC0415
+    from hrc.robot.promp import load  # noqa: PLC0415
+    from hrc.robot.record import DemoRecorder, JointSource, ScriptedMotion  # noqa: PLC0415
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise ConfigError("exists and is not empty: never overwritten", source=str(out))
+    if args.config:
+        cfg = load_robot_config(args.config)
+        net, arm_cfg = cfg.network, cfg.arm
+    else:
+        net, arm_cfg = RobotNetworkConfig(human_port=args.human_port), SimArmConfig()
+    arm: Any = None
+    if isinstance(arm_cfg, SimArmConfig):
+        if not args.script:
+            raise ConfigError("the sim arm needs --script RESPONSE.promp (the motion to record)")
+        source: JointSource = ScriptedMotion(
+            load(args.script).mean_trajectory(), delay_s=args.script_delay
+        )
+    else:
+        from hrc.robot.arm.factory import arm_factory  # noqa: PLC0415
+
+        arm = arm_factory(arm_cfg)()
+        arm.connect_manual()  # moved by hand: manual (teach) mode, never servo mode
+        source = arm
+
+    async def main() -> None:
+        rec = DemoRecorder(net, source, args.gesture)
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, rec.stop)
+        if not args.seconds and sys.stdin.isatty():
+            loop.add_reader(sys.stdin.fileno(), rec.stop)
+            print("recording: press Enter (or Ctrl-C) to stop", file=sys.stderr)
+        demo = await rec.run(args.seconds)
+        path = write_demo(out, demo)
+        c = rec.receiver.counters
+        print(
+            f"{path}: {len(demo.human_t_s)} FRAMEs ({demo.meta.human_rate_hz:g} Hz, "
+            f"{c['lost']} lost), {len(demo.robot_t_s)} joint samples "
+            f"({demo.meta.robot_rate_hz:g} Hz)"
+        )
+
+    try:
+        asyncio.run(main())
+    finally:
+        if arm is not None:
+            arm.close()
+    return 0
+
+
 def register(sub: Any, bench: Any) -> None:
     """Add this topic's subcommands to ``sub`` (no benchmarks: ``bench`` unused)."""
     del bench
@@ -230,6 +286,16 @@ def register(sub: Any, bench: Any) -> None:
     lab.add_argument("--suggest", action="store_true", help="propose the span from the arm")
     lab.add_argument("--apply", action="store_true", help="with --suggest: write it")
     lab.set_defaults(func=_cmd_label)
+
+    r = sub.add_parser("record", help="record one demonstration (human FRAMEs + arm joints)")
+    r.add_argument("--gesture", required=True, help="what the person demonstrates")
+    r.add_argument("--out", required=True, help="the demonstration folder to create")
+    r.add_argument("--config", help="robot.toml: [network] and [arm] (default: sim, local)")
+    r.add_argument("--human-port", type=int, default=47700, help="without --config")
+    r.add_argument("--seconds", type=float, help="stop after this long (default: Enter)")
+    r.add_argument("--script", help="sim arm: the response ProMP whose mean it follows")
+    r.add_argument("--script-delay", type=float, default=1.0, help="sim arm: s before moving")
+    r.set_defaults(func=_cmd_record)
 
     t = sub.add_parser("train-promp", help="fit a response ProMP on demonstrations' robot.csv")
     t.add_argument("demos", nargs="+", help="demo folders or folders of them")
