@@ -87,7 +87,8 @@ class TrainConfig:
             ("grad_clip", math.isfinite(self.grad_clip) and self.grad_clip > 0),
             ("threads", self.threads >= 1),
             ("threshold", 0 < self.threshold < 1),
-            ("device", self.device == "cpu" or self.device.startswith("cuda")),
+            # CPU only: the models are small, and one device keeps runs reproducible.
+            ("device", self.device == "cpu"),
         )
         for key, ok in checks:
             if not ok:
