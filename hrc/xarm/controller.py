@@ -610,7 +610,7 @@ class XArmController:
                 slave,
                 fc,
                 addr,
-                *regs,
+                *words,
             )
         return bytes([host, slave, fc | 0x80, 0x01]), (host, slave, fc)
 
