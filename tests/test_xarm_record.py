@@ -27,8 +27,10 @@ names = st.text(st.characters(codec="utf-8", exclude_categories=("Cs", "Cc")), m
 @st.composite
 def command_records(draw: st.DrawFn) -> CommandRecord:
     servo = draw(st.booleans())
-    values = tuple(draw(st.lists(anyfloat, min_size=10, max_size=10))) if servo else tuple(
-        draw(st.lists(anyfloat, max_size=6))
+    values = (
+        tuple(draw(st.lists(anyfloat, min_size=10, max_size=10)))
+        if servo
+        else tuple(draw(st.lists(anyfloat, max_size=6)))
     )
     return CommandRecord(
         t_ns=draw(st.integers(0, 2**63 - 1)),
@@ -46,7 +48,8 @@ def same(a: CommandRecord, b: CommandRecord) -> bool:
         return (math.isnan(x) and math.isnan(y)) or x == y
 
     return (
-        (a.t_ns, a.trans_id, a.code, a.name, a.outcome) == (b.t_ns, b.trans_id, b.code, b.name, b.outcome)
+        (a.t_ns, a.trans_id, a.code, a.name, a.outcome)
+        == (b.t_ns, b.trans_id, b.code, b.name, b.outcome)
         and len(a.values) == len(b.values)
         and all(eq(x, y) for x, y in zip(a.values, b.values, strict=True))
         and eq(a.implied_speed, b.implied_speed)

@@ -166,16 +166,32 @@ def test_report_roundtrip_constant_length(s: ReportState, kind: ReportKind) -> N
     data = wire.encode_report(kind, s)
     assert len(data) == kind.length == struct.unpack_from(">I", data)[0]
     back = wire.decode_report(kind, data)
-    assert (back.state, back.mode, back.cmd_num, back.angles) == (s.state, s.mode, s.cmd_num, s.angles)
+    assert (back.state, back.mode, back.cmd_num, back.angles) == (
+        s.state,
+        s.mode,
+        s.cmd_num,
+        s.angles,
+    )
     if kind is not ReportKind.REAL:
-        assert (back.error_code, back.warn_code, back.mtable) == (s.error_code, s.warn_code, s.mtable)
+        assert (back.error_code, back.warn_code, back.mtable) == (
+            s.error_code,
+            s.warn_code,
+            s.mtable,
+        )
     # Every field survives: encoding what was decoded gives the same bytes.
     assert wire.encode_report(kind, back) == data
 
 
 def test_rich_report_layout_as_the_sdk_reads_it() -> None:
-    s = ReportState(state=2, mode=1, angles=(0.5, -0.25, 0.125, 0, 0, 0, 0), error_code=24,
-                    warn_code=7, mtbrake=0x3F, mtable=0x3F)
+    s = ReportState(
+        state=2,
+        mode=1,
+        angles=(0.5, -0.25, 0.125, 0, 0, 0, 0),
+        error_code=24,
+        warn_code=7,
+        mtbrake=0x3F,
+        mtable=0x3F,
+    )
     data = wire.encode_report(ReportKind.RICH, s)
     assert len(data) >= 245  # the SDK's minimum for a rich report
     assert data[4] >> 4 == 1  # mode in the high nibble
@@ -212,7 +228,9 @@ def test_report_rejects_bad_fields_and_packets() -> None:
 
 
 @given(st.lists(report_states(), min_size=1, max_size=4), st.data())
-def test_report_splitter_whole_split_bytewise(states: list[ReportState], data: st.DataObject) -> None:
+def test_report_splitter_whole_split_bytewise(
+    states: list[ReportState], data: st.DataObject
+) -> None:
     blob = b"".join(wire.encode_report(ReportKind.RICH, s) for s in states)
     whole = ReportSplitter().feed(blob)
     assert len(whole) == len(states)

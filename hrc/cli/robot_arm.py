@@ -130,5 +130,7 @@ def register(sub: Any, bench: Any) -> None:
         type=_record_path,
         help="write the commands here (.csv or .npz) on exit and on SIGUSR1",
     )
-    s.add_argument("--seconds", type=_positive, help="stop after this long (default: run until signalled)")
+    s.add_argument(
+        "--seconds", type=_positive, help="stop after this long (default: run until signalled)"
+    )
     s.set_defaults(func=_cmd_sim_arm)

@@ -30,8 +30,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 from enum import IntEnum
 
+import hrc.xarm.wire as wire  # noqa: PLR0402 - not via the package (a layer above)
 from hrc.errors import ConfigError, DecodeError
-from hrc.xarm import wire
 from hrc.xarm.wire import ReportKind, ReportState, Request
 
 log = logging.getLogger(__name__)
