@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import math
 import queue
+import struct
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from xarm.core.wrapper.uxbus_cmd_tcp import UxbusCmdTcp
 
 from hrc.errors import ConfigError
@@ -294,3 +297,30 @@ def test_latency_and_jitter_are_bounded_and_seeded() -> None:
 def test_bad_config_is_a_config_error(kw: dict[str, object]) -> None:
     with pytest.raises(ConfigError):
         ControllerConfig(**kw)  # type: ignore[arg-type]
+
+
+@given(
+    st.integers(0, 255),
+    st.sampled_from([2, 3]),
+    st.binary(max_size=64),
+    st.integers(0, 10**12),
+)
+@settings(max_examples=300)
+def test_any_request_gets_a_well_formed_reply(
+    code: int, proto: int, payload: bytes, t: int
+) -> None:
+    ctrl = XArmController()
+    ctrl.motors_enabled = True
+    ctrl.mode = Mode.SERVO
+    ctrl.state = State.SLEEPING
+    reply = ctrl.handle(Request(9, proto, code, payload), t)
+    trans_id, protocol, rcode, _, _ = wire.decode_reply(reply)
+    assert (trans_id, protocol, rcode) == (9, proto, code)
+    assert ctrl.records[-1].code == code
+
+
+@given(st.integers(0, 0xFFFF), st.integers(0, 0xFFFF))
+def test_rs485_read_of_any_size_is_answered(addr: int, count: int) -> None:
+    ctrl = XArmController()
+    p = bytes([9, 8, 3]) + struct.pack(">HH", addr, count)
+    wire.decode_reply(ctrl.handle(Request(1, 2, 124, p), 0))

@@ -69,6 +69,7 @@ REG_TGPIO_BAUD_WRITE = 0x1A0B
 BAUD_2M_INDEX = 11  # index of 2000000 in the SDK's BAUDRATES
 GRIPPER_MIN, GRIPPER_MAX = -10, 850  # pulses
 GRIPPER_VERSION = (3, 4, 3)
+MODBUS_MAX_READ = 125  # registers in one Modbus read reply
 
 
 class Mode(IntEnum):
@@ -591,6 +592,9 @@ class XArmController:
             if len(p) < 7:
                 raise DecodeError("short", "RTU read needs address and count")
             addr, count = struct.unpack_from(">HH", p, 3)
+            if not 1 <= count <= MODBUS_MAX_READ:
+                # Modbus "illegal data value": more registers than one reply can hold.
+                return bytes([host, slave, fc | 0x80, 0x03]), (host, slave, fc, addr, count)
             regs = self._gripper_registers(now_ns)
             data = b"".join(struct.pack(">H", regs.get(addr + i, 0)) for i in range(count))
             return bytes([host, slave, fc, 2 * count]) + data, (host, slave, fc, addr, count)
