@@ -225,9 +225,19 @@ class XArm(Arm):
             raise TransportError(f"xArm get_servo_angle: non-finite joints {q}")
         return np.array([*q, self._gripper_pos], dtype=np.float64)
 
+    def _controller_error(self) -> int:
+        """The controller's error code now: the report stream may not have said yet."""
+        if self._api is None:
+            return 0
+        with contextlib.suppress(Exception):
+            code, codes = self._api.get_err_warn_code()
+            if code == 0 and codes and codes[0]:
+                return int(codes[0])
+        return int(self._api.error_code or 0)
+
     def _fault_from(self, code: int, t_ns: int, what: str) -> None:
         if code == HAS_ERROR:
-            c = int(self._api.error_code) if self._api is not None else 0
+            c = self._controller_error()
             self._fault(t_ns, c or HAS_ERROR, f"{what}: controller error C{c}")
         else:
             self._fault(t_ns, -abs(code), f"{what}: {self._describe(code)}")
