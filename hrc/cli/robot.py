@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from hrc.cli import robot_arm, robot_demos, robot_train
+from hrc.cli import robot_arm, robot_demos, robot_gep, robot_train
 from hrc.cli.common import base_parser, print_json, run_main
 from hrc.errors import DecodeError
 
@@ -71,10 +71,23 @@ def _cmd_listen(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from hrc.robot.config import load_robot_config  # noqa: PLC0415
+    import dataclasses  # noqa: PLC0415
+
+    from hrc.robot.config import SimArmConfig, XArmConfig, load_robot_config  # noqa: PLC0415
     from hrc.robot.daemon import RobotDaemon  # noqa: PLC0415
 
-    asyncio.run(RobotDaemon(load_robot_config(args.config)).run())
+    cfg = load_robot_config(args.config)
+    if args.arm == "sim":
+        cfg = dataclasses.replace(cfg, arm=SimArmConfig())
+    elif args.arm == "xarm" or args.arm_host or args.arm_port:
+        base = cfg.arm if isinstance(cfg.arm, XArmConfig) else XArmConfig()
+        arm = dataclasses.replace(
+            base,
+            host=args.arm_host or base.host,
+            control_port=args.arm_port if args.arm_port is not None else base.control_port,
+        )
+        cfg = dataclasses.replace(cfg, arm=arm)
+    asyncio.run(RobotDaemon(cfg).run())
     return 0
 
 
@@ -102,12 +115,25 @@ def _cmd_bench_servo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from hrc.demo import main as demo_main  # noqa: PLC0415
+
+    return demo_main()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = base_parser("hrc-robot", "Robot-side daemon: FRAME datagrams -> intent -> arm motion.")
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run the robot-side daemon (sim arm)")
+    r = sub.add_parser("run", help="run the robot-side daemon")
     r.add_argument("--config", required=True, help="robot daemon configuration (TOML)")
+    r.add_argument("--arm", choices=("sim", "xarm"), help="override [arm] kind")
+    r.add_argument("--arm-host", help="override [arm] host (the xArm, or hrc-robot sim-arm)")
+    r.add_argument("--arm-port", type=int, help="override [arm] control_port")
     r.set_defaults(func=_cmd_run)
+    demo = sub.add_parser(
+        "demo", help="the whole system emulated on this machine: stand, wave, stand, grab"
+    )
+    demo.set_defaults(func=_cmd_demo)
     d = sub.add_parser("decode-udp", help="decode hrc datagrams in a pcap/pcapng to JSON lines")
     d.add_argument("capture", help="capture with IPv4/UDP records (link type 101)")
     d.add_argument("--port", type=int, default=0, help="only datagrams to or from this port")
@@ -135,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bs.add_argument("--json", help="write the results as JSON here")
     bs.set_defaults(func=_cmd_bench_servo)
-    for topic in (robot_arm, robot_demos, robot_train):
+    for topic in (robot_arm, robot_demos, robot_gep, robot_train):
         topic.register(sub, bsub)
     return p
 
