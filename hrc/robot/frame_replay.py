@@ -1,0 +1,96 @@
+"""Replay the FRAMEs of a capture into a robot daemon, as the human daemon sent them.
+
+The replayer binds the human daemon's address and sends each recorded FRAME
+datagram, unchanged, to the robot daemon at its recorded time (or faster), so
+the daemon runs its real path: socket, validation, one LSTM step per FRAME,
+the decision policy, the servo process. What the robot daemon sends back
+(subscriptions, pings) is received and counted, never answered: a capture
+cannot answer.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from hrc.capture import LINKTYPE_RAW, CaptureRecord, open_capture
+from hrc.capture.ipv4 import parse_udp
+from hrc.capture.replay import areplay
+from hrc.errors import DecodeError, HrcError, TransportError
+from hrc.wire import FrameDatagram, decode_datagram
+
+
+@dataclass
+class ReplayStats:
+    frames: int = 0
+    skipped: int = 0  # records that are not FRAMEs from the human daemon
+    received: int = 0  # datagrams the robot daemon sent to the "human daemon"
+
+
+def capture_frames(
+    path: str | os.PathLike[str], human_port: int | None = None
+) -> Iterator[tuple[CaptureRecord, bytes]]:
+    """(record, FRAME datagram) for each FRAME the human daemon sent in ``path``;
+    ``human_port`` None = the source port of the first FRAME."""
+    port = human_port
+    with open_capture(path) as reader:
+        for rec in reader:
+            if rec.linktype != LINKTYPE_RAW:
+                continue
+            try:
+                pkt = parse_udp(rec.data)
+                dgram = decode_datagram(pkt.payload)
+            except (ValueError, DecodeError):
+                continue
+            if not isinstance(dgram, FrameDatagram):
+                continue
+            if port is None:
+                port = pkt.sport
+            if pkt.sport == port:
+                yield rec, pkt.payload
+
+
+class _Sink(asyncio.DatagramProtocol):
+    def __init__(self, stats: ReplayStats) -> None:
+        self.stats = stats
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.stats.received += 1
+
+
+async def replay_frames(
+    path: str | os.PathLike[str],
+    robot: tuple[str, int],
+    *,
+    bind: tuple[str, int],
+    human_port: int | None = None,
+    realtime: bool = True,
+    speed: float = 1.0,
+) -> ReplayStats:
+    """Send the capture's FRAMEs from ``bind`` (the address the robot daemon
+    expects its human daemon at) to ``robot``."""
+    stats = ReplayStats()
+    loop = asyncio.get_running_loop()
+    try:
+        transport, _ = await loop.create_datagram_endpoint(lambda: _Sink(stats), local_addr=bind)
+    except OSError as exc:
+        raise TransportError(f"cannot bind {bind[0]}:{bind[1]}: {exc.strerror or exc}") from exc
+    payloads: dict[int, bytes] = {}
+    records: list[CaptureRecord] = []
+    for i, (rec, payload) in enumerate(capture_frames(path, human_port)):
+        records.append(CaptureRecord(rec.t_ns, rec.linktype, i.to_bytes(8, "little")))
+        payloads[i] = payload
+    if not records:
+        transport.close()
+        raise HrcError(f"{os.fspath(path)}: no FRAME datagram in the capture")
+    try:
+        async for rec in areplay(records, realtime=realtime, speed=speed):
+            transport.sendto(payloads[int.from_bytes(rec.data, "little")], robot)
+            stats.frames += 1
+            if not realtime:
+                await asyncio.sleep(0)
+    finally:
+        transport.close()
+    return stats

@@ -1,0 +1,114 @@
+"""Replay of FRAME captures into the robot daemon (real UDP, real model, sim arm):
+a wave segment triggers the wave response exactly once; a stand-only capture
+triggers nothing. The captures are written as a human daemon session capture
+would be (IPv4/UDP records), from synthetic demonstrations the model never saw."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+from hrc.capture import LINKTYPE_RAW, CaptureRecord, PcapngWriter
+from hrc.capture.ipv4 import UdpPacket, build_udp
+from hrc.demos.synth import synth_demo
+from hrc.models import INTENT, RESPONSES, bundled
+from hrc.robot.config import IntentConfig, ResponsesConfig, RobotConfig, RobotNetworkConfig
+from hrc.robot.daemon import RobotDaemon
+from hrc.robot.frame_replay import capture_frames, replay_frames
+from hrc.wire import encode_frame
+
+SEED = 7  # not a seed the bundled models were trained or evaluated on (0 and 1)
+
+
+def write_capture(path: Path, pieces: list[list[tuple[int, bytes]]], port: int) -> int:
+    """Pieces of (recv_ns, FRAME bytes), laid end to end 0.5 s apart."""
+    n = 0
+    t = 1_700_000_000_000_000_000
+    with PcapngWriter(path, (LINKTYPE_RAW,)) as w:
+        for piece in pieces:
+            t0 = piece[0][0]
+            for recv, data in piece:
+                pkt = build_udp(UdpPacket("127.0.0.1", port, "127.0.0.1", 40000, data))
+                w.write(CaptureRecord(t + recv - t0, LINKTYPE_RAW, pkt))
+                n += 1
+            t += piece[-1][0] - t0 + 500_000_000
+    return n
+
+
+def frames_of(gesture: str, index: int, *, stand_only: bool = False) -> list[tuple[int, bytes]]:
+    sd = synth_demo(gesture, index, SEED)
+    rows = list(zip(sd.accepted, sd.truth, strict=True))
+    if stand_only:  # the stand before the gesture, ending well before its onset
+        onset = next(i for i, (_, lab) in enumerate(rows) if lab != "stand")
+        rows = rows[: max(0, onset - 90)]
+    return [(a.recv_ns, encode_frame(a.frame)) for a, _ in rows]
+
+
+async def _replay(capture: Path, port: int) -> RobotDaemon:
+    cfg = RobotConfig(
+        intent=IntentConfig(model=str(bundled(INTENT))),
+        network=RobotNetworkConfig(human_port=port),
+        responses=ResponsesConfig(**{g: str(bundled(f)) for g, f in RESPONSES.items()}),
+    )
+    rd = RobotDaemon(cfg)
+    task = asyncio.create_task(rd.run())
+    try:
+        await asyncio.wait_for(rd.ready.wait(), 60)
+        assert rd._transport is not None
+        robot = rd._transport.get_extra_info("sockname")[:2]
+        stats = await replay_frames(capture, robot, bind=("127.0.0.1", port))
+        assert stats.frames > 0 and stats.received > 0  # it subscribed and pinged
+        for _ in range(400):  # let a running response finish
+            if not rd.state.running:
+                break
+            await asyncio.sleep(0.05)
+    finally:
+        rd.stop()
+        await asyncio.wait_for(task, 30)
+    return rd
+
+
+def free_port() -> int:
+    import socket  # noqa: PLC0415
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_wave_capture_triggers_the_wave_response_exactly_once(tmp_path: Path) -> None:
+    port = free_port()
+    cap = tmp_path / "wave.pcapng"
+    n = write_capture(cap, [frames_of("wave", 0)], port)
+    assert len(list(capture_frames(cap))) == n
+    rd = asyncio.run(asyncio.wait_for(_replay(cap, port), 120))
+    assert [d.gesture for d in rd.state.decisions] == ["wave"]
+    assert [g for g, _ in rd.state.responses] == ["wave"]
+    assert len(rd.servo.results) == 1 and rd.servo.results[0].arm_error == 0
+    assert not rd.state.fault
+    assert rd.receiver.counters["frames"] == n  # every FRAME accepted, in order
+
+
+def test_a_stand_only_capture_triggers_nothing(tmp_path: Path) -> None:
+    port = free_port()
+    cap = tmp_path / "stand.pcapng"
+    pieces = [frames_of(g, i, stand_only=True) for g, i in (("wave", 1), ("grab", 1), ("wave", 2))]
+    write_capture(cap, pieces, port)
+    rd = asyncio.run(asyncio.wait_for(_replay(cap, port), 120))
+    assert rd.state.decisions == []
+    assert rd.servo.results == []
+    assert rd.receiver.counters["frames"] > 3 * 100
+
+
+def test_capture_frames_ignores_what_is_not_a_human_frame(tmp_path: Path) -> None:
+    cap = tmp_path / "mixed.pcapng"
+    data = frames_of("wave", 0)[:3]
+    with PcapngWriter(cap, (LINKTYPE_RAW,)) as w:
+        for t, payload in data:
+            human = build_udp(UdpPacket("127.0.0.1", 5, "127.0.0.1", 6, payload))
+            other = build_udp(UdpPacket("127.0.0.1", 9, "127.0.0.1", 6, payload))
+            w.write(CaptureRecord(t, LINKTYPE_RAW, human))
+            w.write(CaptureRecord(t + 1, LINKTYPE_RAW, b"\x45garbage"))
+            w.write(CaptureRecord(t + 2, LINKTYPE_RAW, other))
+    assert [p for _, p in capture_frames(cap)] == [p for _, p in data]
+
