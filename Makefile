@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.hrc-installed
 
-.PHONY: demo test lint typecheck unit vectors bench clean
+.PHONY: demo test lint typecheck unit vectors bench models clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,9 +14,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	touch $@
 
-## demo: the simulated end-to-end run (no hardware needed)
+## demo: the whole system emulated end to end (no hardware, no network)
 demo: $(STAMP)
-	$(BIN)/hrc-human demo --seconds 5
+	$(BIN)/hrc-robot demo
 
 ## test: lint, strict typing, golden vectors, then the test suite
 test: lint typecheck vectors unit
@@ -36,6 +36,10 @@ unit: $(STAMP)
 ## bench: the benchmarks whose figures docs/benchmarks.md quotes
 bench: $(STAMP)
 	$(BIN)/hrc-human bench framing --seconds 120 --json docs/bench-framing.json
+
+## models: rebuild the bundled models (hrc/models) from synthetic demonstrations
+models: $(STAMP)
+	$(BIN)/hrc-robot build-models --out hrc/models --check
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis

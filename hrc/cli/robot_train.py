@@ -136,6 +136,28 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_build_models(args: argparse.Namespace) -> int:
+    from hrc.train.bundle import BundleRecipe, build_bundle, summary_lines  # noqa: PLC0415
+
+    recipe = BundleRecipe(
+        per_gesture=args.per_gesture,
+        heldout_per_gesture=args.heldout,
+        train_seed=args.seed,
+        heldout_seed=args.seed + 1,
+        small=args.small,
+        epochs=args.epochs,
+        threshold=args.threshold,
+    )
+    report = build_bundle(
+        args.out, recipe, work=args.work, progress=None if args.quiet else sys.stderr
+    )
+    for line in summary_lines(report):
+        print(line)
+    if args.check and not report.goals_passed:
+        raise ConfigError("the bundle misses its evaluation goals (see manifest.json)")
+    return 0
+
+
 def register(sub: Any, bench: Any) -> None:
     """Add this topic's subcommands to ``sub`` (no benchmarks)."""
     del bench
@@ -165,6 +187,21 @@ def register(sub: Any, bench: Any) -> None:
     )
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_train)
+
+    m = sub.add_parser(
+        "build-models", help="rebuild the bundled models from synthetic demonstrations"
+    )
+    m.add_argument("--out", required=True, help="folder (the package's: hrc/models)")
+    m.add_argument("--work", help="demonstrations and the eval report (default OUT/build)")
+    m.add_argument("--per-gesture", type=int, default=20, help="training demos per gesture")
+    m.add_argument("--heldout", type=int, default=5, help="held-out demos per gesture")
+    m.add_argument("--seed", type=int, default=0, help="training seed (held-out: seed + 1)")
+    m.add_argument("--small", action="store_true", help="a small model (CI's check)")
+    m.add_argument("--epochs", type=int, help="override the training epochs")
+    m.add_argument("--threshold", type=float, default=0.75, help="trigger threshold stored")
+    m.add_argument("--check", action="store_true", help="exit 2 unless the goals are met")
+    m.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    m.set_defaults(func=_cmd_build_models)
 
     e = sub.add_parser(
         "eval-intent", help="evaluate an intent model on labelled demonstrations (report)"
