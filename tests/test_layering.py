@@ -34,6 +34,8 @@ LAYERS: dict[str, int] = {
     "hrc.mocap.config": 1,
     "hrc.bench": 3,
     "hrc.demo_human": 3,
+    "hrc.demo": 3,
+    "hrc.models": 1,
     "hrc.human": 3,
     "hrc.robot": 3,
     "hrc.train": 3,

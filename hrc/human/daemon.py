@@ -88,7 +88,11 @@ class HumanDaemon:
         capture_path: str | None = None,
         session_id: int | None = None,
         clock: Callable[[], int] = time.monotonic_ns,
+        schedule: Any = None,
     ) -> None:
+        # ``schedule``: the simulated person's GestureSchedule (sim glove/mocap);
+        # None = a random hour drawn from the glove's seed.
+        self._schedule = schedule
         self.config = config
         self.clock = clock
         self.session_id = session_id or _session_id_for(config)
@@ -307,8 +311,8 @@ class HumanDaemon:
             self._glove = replay
             tasks.append(asyncio.create_task(replay.run(), name="replay"))
             return
-        schedule = None
-        if cfg.mocap.kind == "sim" or isinstance(cfg.glove, SimGloveConfig):
+        schedule = self._schedule
+        if schedule is None and (cfg.mocap.kind == "sim" or isinstance(cfg.glove, SimGloveConfig)):
             from hrc.mocap.sim import GestureSchedule  # noqa: PLC0415
 
             seed = cfg.glove.seed if isinstance(cfg.glove, SimGloveConfig) else 0

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Literal
 
 from hrc.errors import ConfigError
+from hrc.models import bundled
 from hrc.settings import load_toml
 from hrc.wire import DEFAULT_PORT
 
@@ -134,12 +135,21 @@ class RobotConfig:
     servo: ServoConfig = field(default_factory=ServoConfig)
 
 
+#: A model path ``bundled:intent.onnx`` names a file shipped with hrc (hrc/models).
+BUNDLED = "bundled:"
+
+
 def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
     """Load and check ``path``; model and response files must exist."""
     cfg = load_toml(path, RobotConfig)
     base = Path(path).resolve().parent
 
     def resolve(key: str, p: str) -> str:
+        if p.startswith(BUNDLED):
+            try:
+                return str(bundled(p[len(BUNDLED) :]))
+            except ConfigError as exc:
+                raise ConfigError(exc.problem, source=str(path), key=key) from None
         q = (base / os.path.expanduser(p)).resolve()
         if not q.is_file():
             raise ConfigError(f"file {q} does not exist", source=str(path), key=key)

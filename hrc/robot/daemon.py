@@ -44,6 +44,8 @@ class RobotState:
     fault: str = ""
     running: bool = False
     decisions: list[Decision] = field(default_factory=list)
+    #: (gesture, monotonic ns) of every response handed to the servo process.
+    responses: list[tuple[str, int]] = field(default_factory=list)
     steps: int = 0
 
 
@@ -151,6 +153,7 @@ class RobotDaemon:
         dt = self.config.servo.period_ms / 1e3
         traj = np.ascontiguousarray(traj_model.mean_trajectory(dt=dt))
         self.servo.send_trajectory(traj)
+        self.state.responses.append((decision.gesture, time.monotonic_ns()))
         self.state.running = True
 
     # -- life cycle ----------------------------------------------------------------
