@@ -154,3 +154,14 @@ def test_connection_loss_stops_and_reports_without_hanging(emu) -> None:
         assert sp.child_alive()  # the servo process reports; it does not die with the link
     finally:
         sp.close()
+
+
+def test_bench_xarm_runs_against_the_emulator_process() -> None:
+    from hrc.bench import xarm as bench  # noqa: PLC0415
+
+    r = bench.run(commands=200)
+    assert r["arm_error"] == 0
+    assert r["back_to_back"]["rate_hz"] > 250  # the SDK alone is faster than the servo rate
+    for key in ("ours_250hz_gripper_on_change", "thesis_250hz_gripper_every_tick"):
+        assert 150 < r[key]["rate_hz"] < 260
+    assert "rate ours / thesis" in bench.format_table(r)

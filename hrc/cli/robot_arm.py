@@ -104,9 +104,24 @@ def _cmd_sim_arm(args: argparse.Namespace) -> int:
     return asyncio.run(_run_sim_arm(args))
 
 
+def _cmd_bench_xarm(args: argparse.Namespace) -> int:
+    from hrc.bench import xarm  # noqa: PLC0415
+
+    result = xarm.run(args.commands)
+    print(xarm.format_table(result))
+    if args.json:
+        Path(args.json).write_text(xarm.to_json(result) + "\n", encoding="utf-8")
+    return 0
+
+
 def register(sub: Any, bench: Any) -> None:
     """Add this topic's subcommands to ``sub`` and its benchmarks to ``bench``."""
-    del bench  # the xArm benchmark is registered by the integrator
+    b = bench.add_parser(
+        "xarm", help="set_servo_angle_j through the real SDK against the emulator"
+    )
+    b.add_argument("--commands", type=int, default=2000)
+    b.add_argument("--json", help="write the results as JSON here")
+    b.set_defaults(func=_cmd_bench_xarm)
     s = sub.add_parser(
         "sim-arm",
         help="xArm controller emulator that the unmodified xarm-python-sdk drives",
