@@ -51,3 +51,15 @@ _PHASES = [Phase.explicit, Phase.reuse, Phase.generate, Phase.target, Phase.shri
 settings.register_profile("default", max_examples=150, deadline=None, phases=_PHASES)
 settings.register_profile("thorough", max_examples=5000, deadline=None, phases=_PHASES)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+@pytest.fixture
+def gep_oracle_dir() -> Path:
+    """The GEP reference outputs: shared/gep-oracle; skip without it, fail under CI=true."""
+    d = shared_dir()
+    if d is None or not (d / "gep-oracle").is_dir():
+        msg = "shared/gep-oracle not found (set HRC_SHARED to the folder holding it)"
+        if IN_CI:
+            pytest.fail(f"CI=true: {msg}")
+        pytest.skip(msg)
+    return d / "gep-oracle"
