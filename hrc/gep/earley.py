@@ -121,8 +121,8 @@ class Column:
                         cur[1] = logaddexp(cur[1], wg + w)
                     if nkey[0] == _START:
                         continue
-                    done = nkey[1] == len(self._rhs(nkey[0]))
-                    if done and not self._is_unit(nkey[0]) and nkey not in queued:
+                    whole = nkey[1] == len(self._rhs(nkey[0]))
+                    if whole and not self._is_unit(nkey[0]) and nkey not in queued:
                         queued.add(nkey)
                         heapq.heappush(heap, (-nkey[2], nkey))
         done = self._states.get((_START, 1, 0))

@@ -215,7 +215,7 @@ def parse_grammar(
                 if kind == "term" and value not in term_names:
                     term_names.append(value)
     if declared is None:
-        if all(t.isdigit() for t in term_names):
+        if term_names and all(t.isdigit() for t in term_names):
             n = max(int(t) for t in term_names) + 1
             declared = [str(i) for i in range(n)]
         else:
