@@ -36,6 +36,8 @@ LAYERS: dict[str, int] = {
     "hrc.demo_human": 3,
     "hrc.demo": 3,
     "hrc.models": 1,
+    "hrc.gep": 1,
+    "hrc.grammars": 1,
     "hrc.human": 3,
     "hrc.robot": 3,
     "hrc.train": 3,

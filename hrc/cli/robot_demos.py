@@ -260,9 +260,24 @@ def _cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_promp(args: argparse.Namespace) -> int:
+    from hrc.bench import promp  # noqa: PLC0415
+
+    result = promp.run(args.demos, args.steps, mp_budget_mb=args.mp_budget_mb)
+    print(promp.format_table(result))
+    if args.json:
+        Path(args.json).write_text(promp.to_json(result) + "\n", encoding="utf-8")
+    return 0
+
+
 def register(sub: Any, bench: Any) -> None:
-    """Add this topic's subcommands to ``sub`` (no benchmarks: ``bench`` unused)."""
-    del bench
+    """Add this topic's subcommands to ``sub`` and ``bench promp`` to ``bench``."""
+    bp = bench.add_parser("promp", help="ProMP fit: ours vs movement_primitives (bench extra)")
+    bp.add_argument("--demos", type=int, default=20)
+    bp.add_argument("--steps", type=int, default=3000)
+    bp.add_argument("--mp-budget-mb", type=float, default=600.0, help="movement_primitives memory")
+    bp.add_argument("--json", help="write the results as JSON here")
+    bp.set_defaults(func=_cmd_bench_promp)
     s = sub.add_parser("synth-demos", help="generate realistic demonstrations (no hardware)")
     s.add_argument("--out", required=True, help="folder to write <gesture>_<NNN>/ into")
     s.add_argument("--gestures", default="wave,grab", help="comma-separated: wave, grab")
