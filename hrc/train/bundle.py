@@ -159,7 +159,7 @@ def build_bundle(
             "median_latency_s": ev["median_latency_s"],
             "goals_passed": all(g.passed for g in report.goals),
             "goals": {g.name: g.passed for g in report.goals},
-            "report": str(report_files[0]),
+            "report": str(report_files[0].relative_to(work_dir)),  # under --work
         },
         "responses": promps,
     }
