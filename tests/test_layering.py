@@ -48,6 +48,7 @@ LAYERS: dict[str, int] = {
     "hrc.demos": 3,
     "hrc.demos.format": 1,
     "hrc.learn": 3,
+    "hrc.ops": 3,
     "hrc.cli": 4,
 }
 HUMAN_SIDE = (
