@@ -413,6 +413,18 @@ class OnlineParser:
         labels, ends, _ = viterbi_labels(self._logy[: self._t], col.prefix)
         return labels, ends
 
+    def class_log_probs(self) -> FloatArray:
+        """log of the summed p(l, t) of every kept prefix, grouped by its last symbol:
+        the grammar-filtered evidence that the current frame belongs to each class
+        (normalise for a posterior; -inf where no kept prefix ends in that class).
+        The robot daemon's GEP decoder commits on it (hrc.robot.intent.gep_decoder)."""
+        n = self._n
+        keep = self._alive[:n].copy()
+        keep[0] = False  # the empty prefix ends nowhere after frame -1
+        out = np.full(self.grammar.n_classes, NEG_INF)
+        np.logaddexp.at(out, self._sym[:n][keep], self._cur[:n][keep])
+        return out
+
     def node_log_probs(self, prefix: Sequence[int]) -> tuple[float, float] | None:
         """(log p(l, t), log p(l...)) of a kept node, None when it is not in the tree."""
         node = 0
