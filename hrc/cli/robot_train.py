@@ -115,7 +115,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     )
     # Whole demonstrations: evaluate() applies the daemon's gap rule itself.
     seqs, _ = load_sequences(args.demos, float("inf"))
-    report = evaluate(args.model, seqs, cfg)
+    if args.decoder == "both":
+        return _eval_both(args, seqs, cfg)
+    report = evaluate(args.model, seqs, cfg, decoder=args.decoder, gep=_gep_config(args, cfg))
     files = write_report(report, args.out)
     d = report_dict(report)
     print_json(
@@ -133,6 +135,28 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.check and not all(g.passed for g in report.goals):
         failed = ", ".join(g.name for g in report.goals if not g.passed)
         raise ConfigError(f"goals not met: {failed} (see {files[0]})")
+    return 0
+
+
+def _gep_config(args: argparse.Namespace, cfg: Any) -> Any:
+    from hrc.robot.intent.gep_decoder import GepConfig  # noqa: PLC0415
+
+    return GepConfig(commit_prob=args.commit_prob, classes=cfg.classes, grammar=args.grammar or "")
+
+
+def _eval_both(args: argparse.Namespace, seqs: Any, cfg: Any) -> int:
+    """Threshold policy and GEP decoder on the same demonstrations, side by side."""
+    from hrc.learn.evaluate import evaluate  # noqa: PLC0415
+    from hrc.learn.report import comparison_rows, write_comparison  # noqa: PLC0415
+
+    reports = {
+        kind: evaluate(args.model, seqs, cfg, decoder=kind, gep=_gep_config(args, cfg))
+        for kind in ("threshold", "gep")
+    }
+    files = write_comparison(reports, args.out)
+    print_json({"report": [str(f) for f in files], "decoders": comparison_rows(reports)})
+    if args.check and not all(g.passed for r in reports.values() for g in r.goals):
+        raise ConfigError(f"goals not met by every decoder (see {files[0]})")
     return 0
 
 
@@ -213,5 +237,13 @@ def register(sub: Any, bench: Any) -> None:
     e.add_argument("--min-time-s", type=float, default=0.06)
     e.add_argument("--refractory-s", type=float, default=1.0)
     e.add_argument("--max-gap-ms", type=float, default=DEFAULT_MAX_GAP_MS)
+    e.add_argument(
+        "--decoder",
+        choices=("threshold", "gep", "both"),
+        default="threshold",
+        help="the daemon's [intent] decoder; both: side-by-side comparison.md",
+    )
+    e.add_argument("--grammar", help="gep: task grammar (.pcfg; default: bundled gestures)")
+    e.add_argument("--commit-prob", type=float, default=0.8, help="gep: commit probability")
     e.add_argument("--check", action="store_true", help="exit 2 unless every goal is met")
     e.set_defaults(func=_cmd_eval)

@@ -29,8 +29,9 @@ from hrc.learn.metrics import (
 )
 from hrc.learn.report import write_report
 from hrc.learn.sequences import LabelledSequence, encode_labels
-from hrc.robot.intent.decision import DecisionConfig, DecisionPolicy
+from hrc.robot.intent.decision import DecisionConfig
 from hrc.robot.intent.features import DT_INDEX, N_POSITIONS, FeatureBuilder
+from hrc.robot.intent.gep_decoder import DecoderKind, GepConfig, IntentDecoder, make_decoder
 from hrc.robot.intent.onnx_model import IntentModel
 
 __all__ = ["EvalReport", "evaluate", "write_report"]
@@ -39,14 +40,20 @@ __all__ = ["EvalReport", "evaluate", "write_report"]
 GRACE_S = 0.5
 
 
-def _policy(cfg: DecisionConfig) -> DecisionPolicy:
-    return DecisionPolicy(
-        cfg.threshold,
+def _policy(cfg: DecisionConfig, kind: DecoderKind, gep: GepConfig) -> IntentDecoder:
+    """The daemon's decoder: the shared keys from ``cfg``, the grammar's from ``gep``."""
+    return make_decoder(
+        kind,
+        threshold=cfg.threshold,
         min_time_s=cfg.min_time_s,
         refractory_s=cfg.refractory_s,
         classes=cfg.classes,
         rest_class=cfg.rest_class,
         max_gap_s=cfg.max_gap_s,
+        grammar=gep.grammar,
+        commit_prob=gep.commit_prob,
+        reset_rest_s=gep.reset_rest_s,
+        max_frames=gep.max_frames,
     )
 
 
@@ -56,8 +63,11 @@ def evaluate(
     decision_config: DecisionConfig | None = None,
     *,
     grace_s: float = GRACE_S,
+    decoder: DecoderKind = "threshold",
+    gep: GepConfig | None = None,
 ) -> EvalReport:
-    """Run every sequence through the model and policy; the report with its goals."""
+    """Run every sequence through the model and ``decoder`` (the threshold policy,
+    or the GEP decoder with ``gep``'s grammar keys); the report with its goals."""
     model = IntentModel.load(model_path)
     spec = model.spec
     cfg = decision_config or DecisionConfig(threshold=spec.threshold, classes=spec.classes)
@@ -68,6 +78,7 @@ def evaluate(
         )
     if not sequences:
         raise ConfigError("no sequences to evaluate")
+    gep_cfg = gep or GepConfig(classes=spec.classes)
     n_cls = len(spec.classes)
     confusion = np.zeros((n_cls, n_cls), dtype=np.int64)
     events: list[GestureEvent] = []
@@ -76,7 +87,7 @@ def evaluate(
     for seq in sequences:
         truth = encode_labels(seq.labels, spec.classes, source=seq.name)
         features = FeatureBuilder(spec.mean_array(), spec.std_array())
-        policy = _policy(cfg)
+        policy = _policy(cfg, decoder, gep_cfg)
         model.reset()
         pred = np.empty(len(seq), dtype=np.int64)
         fired: list[tuple[float, str]] = []
@@ -115,12 +126,19 @@ def evaluate(
         gestures=tuple(events),
         triggers=tuple(triggers),
         rest_s=rest_s,
-        decision=dataclasses.asdict(cfg),
+        decision=dataclasses.asdict(cfg) | {"decoder": decoder} | _gep_keys(decoder, gep_cfg),
         grace_s=grace_s,
         history=history,
         resets=resets,
     )
     return dataclasses.replace(report, goals=goals(report))
+
+
+def _gep_keys(decoder: DecoderKind, gep: GepConfig) -> dict[str, object]:
+    if decoder != "gep":
+        return {}
+    keys = ("grammar", "commit_prob", "reset_rest_s", "max_frames", "max_nodes", "max_expansions")
+    return {k: getattr(gep, k) for k in keys}
 
 
 def _attribute(

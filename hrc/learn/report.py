@@ -53,6 +53,13 @@ def _ms(v: float | None) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{v * 1e3:.0f}"
 
 
+def _decoder_text(dec: dict[str, Any]) -> str:
+    if dec.get("decoder") == "gep":
+        grammar = dec.get("grammar") or "the bundled gestures grammar"
+        return f"GEP decoder ({grammar}) commit probability {dec['commit_prob']:g}"
+    return f"decision policy threshold {dec['threshold']:g}"
+
+
 def markdown(report: EvalReport, images: list[str]) -> str:
     cls = report.classes
     dec = report.decision
@@ -61,8 +68,8 @@ def markdown(report: EvalReport, images: list[str]) -> str:
         "",
         (
             f"{report.n_sequences} sequences, {report.n_frames} frames, "
-            f"{report.rest_s / 60:.2f} min of `{dec['rest_class']}`; decision policy "
-            f"threshold {dec['threshold']:g}, hold {dec['min_time_s']:g} s, "
+            f"{report.rest_s / 60:.2f} min of `{dec['rest_class']}`; {_decoder_text(dec)}, "
+            f"hold {dec['min_time_s']:g} s, "
             f"refractory {dec['refractory_s']:g} s, gap {dec['max_gap_s']:g} s"
             f" ({report.resets} resets)."
         ),
@@ -204,3 +211,67 @@ def write_report(report: EvalReport, out_dir: str | Path) -> list[Path]:
     md = out / "report.md"
     md.write_text(markdown(report, images), encoding="utf-8")
     return [md, js, *(out / p for p in images)]
+
+
+def comparison_rows(reports: dict[str, EvalReport]) -> list[dict[str, Any]]:
+    """Per decoder: the trigger figures that differ between decoders (same frames)."""
+    rows = []
+    for name, r in reports.items():
+        kinds = [t.kind for t in r.triggers]
+        lat = r.latencies()
+        rows.append(
+            {
+                "decoder": name,
+                "gestures": len(r.gestures),
+                "detected": sum(e.detected for e in r.gestures),
+                "false_triggers": kinds.count("false"),
+                "false_triggers_per_min": _num(r.false_triggers_per_min),
+                "wrong": kinds.count("wrong"),
+                "repeats": kinds.count("repeat"),
+                "median_latency_s": _num(median(lat)),
+                "max_latency_s": _num(max(lat)) if lat else None,
+                "goals_passed": all(g.passed for g in r.goals),
+            }
+        )
+    return rows
+
+
+def write_comparison(reports: dict[str, EvalReport], out_dir: str | Path) -> list[Path]:
+    """Each decoder's full report in ``out_dir/<decoder>/`` and, side by side,
+    ``comparison.md`` and ``comparison.json`` in ``out_dir``; the paths."""
+    out = Path(out_dir)
+    files: list[Path] = []
+    for name, r in reports.items():
+        files += write_report(r, out / name)
+    rows = comparison_rows(reports)
+    js = out / "comparison.json"
+    js.write_text(
+        json.dumps({"format": "hrc.intent.compare/1", "decoders": rows}, indent=2, allow_nan=False)
+        + "\n",
+        "utf-8",
+    )
+    first = next(iter(reports.values()))
+    lines = [
+        f"# Decoders compared: `{Path(first.model).name}`",
+        "",
+        (
+            f"{first.n_sequences} sequences, {first.n_frames} frames, "
+            f"{first.rest_s / 60:.2f} min of rest; the same model outputs feed every decoder. "
+            "A repeat is a second trigger inside one gesture (the daemon would be busy)."
+        ),
+        "",
+        (
+            "| decoder | detected | false triggers | wrong | repeats | median latency (ms) "
+            "| max latency (ms) |"
+        ),
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| [{row['decoder']}]({row['decoder']}/report.md) | {row['detected']}/"
+            f"{row['gestures']} | {row['false_triggers']} | {row['wrong']} | {row['repeats']} | "
+            f"{_ms(row['median_latency_s'])} | {_ms(row['max_latency_s'])} |"
+        )
+    md = out / "comparison.md"
+    md.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return [md, js, *files]

@@ -62,12 +62,48 @@ class IntentConfig:
     threshold: float | None = None
     min_time_s: float = 0.06
     refractory_s: float = 1.0
+    #: "threshold" (DecisionPolicy) or "gep" (GepDecoder: a task grammar decodes).
+    decoder: Literal["threshold", "gep"] = "threshold"
+    #: gep: the task grammar (.pcfg); "" = the bundled gestures grammar.
+    grammar: str = ""
+    #: gep: grammar posterior a gesture must reach (and hold for min_time_s).
+    commit_prob: float = 0.8
+    #: gep: certain rest this long restarts the parse (bounded cost).
+    reset_rest_s: float = 1.5
+    #: gep: the parse restarts after this many frames even without rest.
+    max_frames: int = 4096
 
     def __post_init__(self) -> None:
         if not self.model:
             raise ValueError("model: the ONNX intent model file is required")
         if self.threshold is not None and not 0 < self.threshold < 1:
             raise ValueError(f"threshold: {self.threshold} is outside (0, 1)")
+        if not 0.5 <= self.commit_prob < 1:
+            raise ValueError(f"commit_prob: {self.commit_prob} is outside [0.5, 1)")
+        if not (math.isfinite(self.reset_rest_s) and self.reset_rest_s >= 0):
+            raise ValueError("reset_rest_s: must be finite and >= 0")
+        if self.max_frames < 16:
+            raise ValueError("max_frames: must be >= 16")
+
+
+@dataclass(frozen=True, slots=True)
+class ExplainConfig:
+    """Explanation records of decisions and actions (docs/explanations.md)."""
+
+    #: JSON-lines file the records are appended to; "" = none.
+    log: str = ""
+    #: "host:port" addresses that get every record as an explanation CONTROL datagram.
+    send_to: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for addr in self.send_to:
+            host, sep, port = addr.rpartition(":")
+            if not sep or not port.isdigit() or not 1 <= int(port) <= 65535:
+                raise ValueError(f"send_to: {addr!r} is not HOST:PORT")
+            _check_host("send_to", host)
+
+    def addresses(self) -> list[tuple[str, int]]:
+        return [(a.rpartition(":")[0], int(a.rpartition(":")[2])) for a in self.send_to]
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +169,7 @@ class RobotConfig:
     responses: ResponsesConfig = field(default_factory=ResponsesConfig)
     arm: ArmConfig = field(default_factory=SimArmConfig)
     servo: ServoConfig = field(default_factory=ServoConfig)
+    explain: ExplainConfig = field(default_factory=ExplainConfig)
 
 
 #: A model path ``bundled:intent.onnx`` names a file shipped with hrc (hrc/models).
@@ -156,7 +193,13 @@ def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
         return str(q)
 
     intent = dataclasses.replace(cfg.intent, model=resolve("intent.model", cfg.intent.model))
+    if intent.grammar:
+        intent = dataclasses.replace(intent, grammar=resolve("intent.grammar", intent.grammar))
+    explain = cfg.explain
+    if explain.log:
+        log_path = (base / os.path.expanduser(explain.log)).resolve()
+        explain = dataclasses.replace(explain, log=str(log_path))
     responses = ResponsesConfig(
         **{k: resolve(f"responses.{k}", v) for k, v in cfg.responses.paths().items()}
     )
-    return dataclasses.replace(cfg, intent=intent, responses=responses)
+    return dataclasses.replace(cfg, intent=intent, responses=responses, explain=explain)

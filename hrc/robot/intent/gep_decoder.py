@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -48,11 +49,33 @@ import numpy.typing as npt
 from hrc.errors import ConfigError
 from hrc.gep import Grammar, OnlineParser, ParseState, builtin_grammar, load_grammar, parse_grammar
 from hrc.gep.earley import Column
-from hrc.robot.intent.decision import Decision
+from hrc.robot.intent.decision import Decision, DecisionPolicy
 from hrc.robot.intent.model_spec import THESIS_CLASSES
 
 #: The grammar used when ``[intent] grammar = ""``.
 BUILTIN_GRAMMAR = "gestures"
+DecoderKind = Literal["threshold", "gep"]
+
+
+class _Counters(Protocol):
+    def as_dict(self) -> dict[str, int]: ...
+
+
+class IntentDecoder(Protocol):
+    """What the daemon and the evaluation call: DecisionPolicy or GepDecoder."""
+
+    @property
+    def counters(self) -> _Counters: ...
+
+    def reset(self) -> None: ...
+
+    def feed(
+        self,
+        t_s: float,
+        probs: Sequence[float] | npt.NDArray[np.floating],
+        *,
+        response_running: bool = False,
+    ) -> Decision | None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -303,3 +326,42 @@ class GepDecoder:
                 f"{cfg.commit_prob:g} for {held * 1e3:.0f} ms"
             ),
         )
+
+
+def make_decoder(
+    kind: DecoderKind,
+    *,
+    threshold: float,
+    min_time_s: float,
+    refractory_s: float,
+    classes: tuple[str, ...],
+    max_gap_s: float,
+    rest_class: str = "stand",
+    grammar: str = "",
+    commit_prob: float = 0.8,
+    reset_rest_s: float = 1.5,
+    max_frames: int = 4096,
+) -> DecisionPolicy | GepDecoder:
+    """The decoder ``[intent] decoder`` names, with the shared keys applied to either."""
+    if kind == "threshold":
+        return DecisionPolicy(
+            threshold,
+            min_time_s=min_time_s,
+            refractory_s=refractory_s,
+            classes=classes,
+            rest_class=rest_class,
+            max_gap_s=max_gap_s,
+        )
+    if kind == "gep":
+        return GepDecoder(
+            commit_prob=commit_prob,
+            min_time_s=min_time_s,
+            refractory_s=refractory_s,
+            classes=classes,
+            rest_class=rest_class,
+            max_gap_s=max_gap_s,
+            reset_rest_s=reset_rest_s,
+            max_frames=max_frames,
+            grammar_path=grammar,
+        )
+    raise ConfigError(f"unknown decoder {kind!r} (threshold or gep)", key="decoder")
