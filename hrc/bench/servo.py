@@ -149,19 +149,9 @@ def _percentiles_us(values_ns: list[int] | npt.NDArray[np.int64]) -> dict[str, f
 
 def _cyclictest_samples(seconds: float) -> list[int] | str:
     """cyclictest's latencies (us) for one slice, from its 1 us histogram."""
-    exe = shutil.which("cyclictest")
-    if exe is None:
-        return "not installed"
-    loops = max(1, round(seconds * 1e9 / PERIOD_NS))
-    cmd = [exe, "-t1", "-p80", "-i4000", "-l", str(loops), "-q", "-h", "100000"]
-    try:
-        done = subprocess.run(  # noqa: S603 - fixed arguments, a found executable
-            cmd, capture_output=True, text=True, timeout=seconds + 30, check=False
-        )
-    except subprocess.TimeoutExpired:
-        return "timed out"
-    if done.returncode != 0:
-        return f"failed: {done.stderr.strip()[:200]}"
+    done = _run_cyclictest(seconds)
+    if not isinstance(done, subprocess.CompletedProcess):
+        return done
     out: list[int] = []
     for line in done.stdout.splitlines():
         m = re.match(r"^(\d+)\s+(\d+)\s*$", line)
@@ -251,8 +241,8 @@ def parse_cyclictest(text: str) -> dict[str, float]:
     return out
 
 
-def cyclictest(seconds: float) -> dict[str, float] | str:
-    """Run cyclictest at FIFO 80, 4 ms interval; "not installed" without it."""
+def _run_cyclictest(seconds: float) -> subprocess.CompletedProcess[str] | str:
+    """cyclictest at FIFO 80, 4 ms interval, 1 us histogram; a reason when it cannot."""
     exe = shutil.which("cyclictest")
     if exe is None:
         return "not installed"
@@ -266,6 +256,14 @@ def cyclictest(seconds: float) -> dict[str, float] | str:
         return "timed out"
     if done.returncode != 0:
         return f"failed: {done.stderr.strip()[:200]}"
+    return done
+
+
+def cyclictest(seconds: float) -> dict[str, float] | str:
+    """Run cyclictest at FIFO 80, 4 ms interval; "not installed" without it."""
+    done = _run_cyclictest(seconds)
+    if not isinstance(done, subprocess.CompletedProcess):
+        return done
     return parse_cyclictest(done.stdout)
 
 
