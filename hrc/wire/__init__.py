@@ -17,6 +17,7 @@ from hrc.wire.constants import (
 from hrc.wire.control import (
     ControlDatagram,
     ControlMessage,
+    Explanation,
     Hello,
     Ping,
     Pong,
@@ -59,6 +60,7 @@ __all__ = [
     "Crc32Trailer",
     "Datagram",
     "DecodeError",
+    "Explanation",
     "FrameDatagram",
     "FrameFlags",
     "Hello",

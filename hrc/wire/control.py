@@ -116,11 +116,52 @@ class Stop:
     reason: str = ""
 
 
+@dataclass(frozen=True, slots=True)
+class Explanation:
+    """Robot -> listeners: why the robot did what it did (docs/explanations.md).
+
+    One decision or action of the robot daemon, small enough for one datagram:
+    the symbolic part (parse, gesture and its recent probabilities, what the
+    grammar predicts next, the action and why, alternatives rejected) and the
+    haptic part (per-finger pressure in [0, 1] and its green-to-red colour).
+    Senders cap the lists (``EXPLANATION_LIMITS``) and round the numbers.
+    """
+
+    TYPE: ClassVar[str] = "explanation"
+    event: str
+    t_s: float
+    n: int
+    decoder: str = ""
+    gesture: str = ""
+    prob: float = 0.0
+    history: tuple[float, ...] = ()
+    parse: tuple[str, ...] = ()
+    next: dict[str, float] = field(default_factory=dict)
+    action: str = ""
+    reason: str = ""
+    rejected: tuple[str, ...] = ()
+    pressure: tuple[float, ...] = ()
+    colour: tuple[str, ...] = ()
+
+
+#: What a sender keeps so that an explanation fits one datagram (SPEC.md 5.3).
+EXPLANATION_LIMITS: Final[dict[str, int]] = {
+    "history": 24,
+    "parse": 12,
+    "next": 8,
+    "rejected": 3,
+    "pressure": 8,
+    "colour": 8,
+    "str_bytes": 96,
+}
+
+
 ControlMessage: TypeAlias = (
-    Subscribe | Unsubscribe | Hello | Ping | Pong | StatusRequest | Status | Stop
+    Subscribe | Unsubscribe | Hello | Ping | Pong | StatusRequest | Status | Stop | Explanation
 )
 _TYPES: Final[dict[str, type[Any]]] = {
-    c.TYPE: c for c in (Subscribe, Unsubscribe, Hello, Ping, Pong, StatusRequest, Status, Stop)
+    c.TYPE: c
+    for c in (Subscribe, Unsubscribe, Hello, Ping, Pong, StatusRequest, Status, Stop, Explanation)
 }
 _U64_MAX: Final = (1 << 64) - 1
 
@@ -146,6 +187,12 @@ def encode_control(dgram: ControlDatagram, trailer: Trailer = CRC32) -> bytes:
         value = getattr(msg, f.name)
         if isinstance(value, float) and not math.isfinite(value):
             raise ValueError(f"{msg.TYPE}.{f.name} must be finite")
+        if isinstance(value, tuple | dict) and not all(
+            math.isfinite(v)
+            for v in (value.values() if isinstance(value, dict) else value)
+            if isinstance(v, float)
+        ):
+            raise ValueError(f"{msg.TYPE}.{f.name} must hold finite numbers")
         body_map[f.name] = _to_wire(value)
     try:
         body: bytes = msgpack.packb(body_map, use_bin_type=True)
@@ -181,6 +228,19 @@ def _check_field(cls: type[Any], name: str, hint: str, value: Any) -> Any:
         if type(value) is not list or not all(type(v) is str for v in value):
             raise DecodeError("bad_field", f"{where} must be a list of strings")
         return tuple(value)
+    if hint == "tuple[float, ...]":
+        if type(value) is not list or not all(
+            type(v) in (int, float) and math.isfinite(v) for v in value
+        ):
+            raise DecodeError("bad_field", f"{where} must be a list of finite numbers")
+        return tuple(float(v) for v in value)
+    if hint == "dict[str, float]":
+        if type(value) is not dict or not all(
+            type(k) is str and type(v) in (int, float) and math.isfinite(v)
+            for k, v in value.items()
+        ):
+            raise DecodeError("bad_field", f"{where} must map strings to finite numbers")
+        return {k: float(v) for k, v in value.items()}
     if hint == "dict[str, Scalar]":
         if type(value) is not dict or not all(
             type(k) is str and type(v) in (int, float, str, bool) for k, v in value.items()
@@ -237,8 +297,10 @@ def decode_control(data: bytes | memoryview, trailer: Trailer = CRC32) -> Contro
 
 
 __all__ = [
+    "EXPLANATION_LIMITS",
     "ControlDatagram",
     "ControlMessage",
+    "Explanation",
     "Hello",
     "Ping",
     "Pong",
