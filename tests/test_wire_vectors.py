@@ -74,6 +74,7 @@ ALL_TYPES = {
     "status_request",
     "status",
     "stop",
+    "explanation",
 }
 
 

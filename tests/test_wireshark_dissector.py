@@ -319,6 +319,16 @@ def test_control_fields_match_vectors(valid_packets: list[dict[str, list[Any]]])
                         assert float(shown) == v, (name, k)
                     else:
                         assert shown == _scalar_text(v), (name, k, shown)
+            elif isinstance(want, list):  # explanation lists: one typed field per item
+                got = f.get(f"hrc.control.{key}", [])
+                if want and isinstance(want[0], float):
+                    assert [float(g) for g in got] == want, (name, key, got)
+                else:
+                    assert got == want, (name, key, got)
+            elif isinstance(want, dict):  # explanation next: "class = probability"
+                got = f.get(f"hrc.control.{key}", [])
+                assert [g.split(" = ", 1)[0] for g in got] == list(want), (name, key)
+                assert [float(g.split(" = ", 1)[1]) for g in got] == list(want.values())
             elif isinstance(want, float):
                 assert math.isclose(float(one(f, f"hrc.control.{key}")), want, rel_tol=1e-14), (
                     name,

@@ -44,6 +44,7 @@ from hrc.wire.constants import (
 from hrc.wire.control import (
     ControlDatagram,
     ControlMessage,
+    Explanation,
     Hello,
     Ping,
     Pong,
@@ -505,7 +506,51 @@ def _valid_controls() -> list[tuple[str, str, ControlDatagram]]:
             "Stop whose reason is non-ASCII.",
             _ctrl(Stop(reason="Not-Aus gedrückt ⛔")),
         ),
+        (
+            "control_explanation_decision",
+            (
+                "Robot -> listener: a GEP decision explained (parse, probability over time, "
+                "next symbol, rejected alternative, per-finger pressure and colour)."
+            ),
+            _ctrl(_EXPLANATION_FULL, seq=41),
+        ),
+        (
+            "control_explanation_action",
+            "Robot -> listener: the response handed to the arm (threshold decoder, no parse).",
+            _ctrl(
+                Explanation(
+                    event="action",
+                    t_s=12.5,
+                    n=2,
+                    decoder="threshold",
+                    gesture="grab",
+                    action="grab response (ProMP, 2000 steps)",
+                    reason="decision #1",
+                    pressure=(0.0, 1.0, 0.5, 0.25, 0.0),
+                    colour=("#00ff00", "#ff0000", "#808000", "#40bf00", "#00ff00"),
+                ),
+                seq=42,
+            ),
+        ),
     ]
+
+
+_EXPLANATION_FULL: Final = Explanation(
+    event="decision",
+    t_s=1234.5678,
+    n=1,
+    decoder="gep",
+    gesture="wave",
+    prob=0.987,
+    history=(0.012, 0.25, 0.5, 0.75, 0.9, 0.987),
+    parse=("stand", "wave"),
+    next={"stand": 1.0, "wave": 0.0, "grab": 0.0},
+    action="",
+    reason="parse [stand wave]: p(wave | frames, grammar) = 0.987 >= 0.8 for 69 ms",
+    rejected=("grab (model 0.61): ungrammatical after [stand wave]",),
+    pressure=(0.1, 0.2, 0.0, 0.875, 1.0),
+    colour=("#1ae600", "#33cc00", "#00ff00", "#df2000", "#ff0000"),
+)
 
 
 def _body_of_size(target: int, base: dict[str, Any]) -> bytes:
@@ -543,6 +588,37 @@ def _noncanonical_controls() -> list[tuple[str, str, bytes, ControlDatagram]]:
             )
         )
 
+    add(
+        "control_explanation_minimal",
+        "Explanation with only its required fields (event, t_s, n).",
+        _pack({"type": "explanation", "event": "done", "t_s": 3.25, "n": 9}),
+        Explanation(event="done", t_s=3.25, n=9),
+    )
+    add(
+        "control_explanation_int_numbers",
+        "Explanation numbers written as integers (history, next, pressure): read as doubles.",
+        _pack(
+            {
+                "type": "explanation",
+                "event": "decision",
+                "t_s": 7,
+                "n": 3,
+                "prob": 1,
+                "history": [0, 1],
+                "next": {"stand": 1},
+                "pressure": [0, 1, 0, 0, 0],
+            }
+        ),
+        Explanation(
+            event="decision",
+            t_s=7.0,
+            n=3,
+            prob=1.0,
+            history=(0.0, 1.0),
+            next={"stand": 1.0},
+            pressure=(0.0, 1.0, 0.0, 0.0, 0.0),
+        ),
+    )
     add(
         "control_subscribe_defaults",
         "Optional fields may be absent: subscribe without a name.",
@@ -1022,6 +1098,60 @@ def _invalid_controls() -> list[tuple[str, str, bytes, str]]:
             "control_counters_not_map",
             "Status counters is an array.",
             body({"type": "status", "uptime_s": 1.0, "counters": [1, 2]}),
+            "bad_field",
+        ),
+        (
+            "control_explanation_missing_n",
+            "Explanation without its record number n.",
+            body({"type": "explanation", "event": "decision", "t_s": 1.0}),
+            "missing_field",
+        ),
+        (
+            "control_explanation_history_str",
+            "Explanation history holds a str.",
+            body(
+                {
+                    "type": "explanation",
+                    "event": "decision",
+                    "t_s": 1.0,
+                    "n": 1,
+                    "history": [0.5, "x"],
+                }
+            ),
+            "bad_field",
+        ),
+        (
+            "control_explanation_next_nested",
+            "Explanation next maps a class to an array.",
+            body(
+                {
+                    "type": "explanation",
+                    "event": "decision",
+                    "t_s": 1.0,
+                    "n": 1,
+                    "next": {"stand": [1.0]},
+                }
+            ),
+            "bad_field",
+        ),
+        (
+            "control_explanation_pressure_nan",
+            "Explanation pressure holds NaN.",
+            body(
+                {
+                    "type": "explanation",
+                    "event": "decision",
+                    "t_s": 1.0,
+                    "n": 1,
+                    "pressure": [0.5, math.nan],
+                }
+            ),
+            "bad_field",
+        ),
+        (
+            "control_explanation_colour_not_str",
+            "Explanation colour holds an integer.",
+            body({"type": "explanation", "event": "action", "t_s": 1.0, "n": 1, "colour": [65280]}),
             "bad_field",
         ),
     ]

@@ -119,6 +119,20 @@ local KNOWN = {
     uptime_s = { "num", ProtoField.double("hrc.control.uptime_s", "Uptime (s)") },
     counters = { "map", ProtoField.string("hrc.control.counter", "Counter") },
     reason = { "str", ProtoField.string("hrc.control.reason", "Reason") },
+    -- explanation (robot -> listeners, docs/explanations.md)
+    event = { "str", ProtoField.string("hrc.control.event", "Event") },
+    t_s = { "num", ProtoField.double("hrc.control.t_s", "Time (s, glove clock)") },
+    n = { "uint", ProtoField.uint64("hrc.control.n", "Record number", base.DEC) },
+    decoder = { "str", ProtoField.string("hrc.control.decoder", "Decoder") },
+    gesture = { "str", ProtoField.string("hrc.control.gesture", "Gesture") },
+    prob = { "num", ProtoField.double("hrc.control.prob", "Probability") },
+    history = { "nums", ProtoField.double("hrc.control.history", "Probability history") },
+    parse = { "strs", ProtoField.string("hrc.control.parse", "Parse symbol") },
+    next = { "nummap", ProtoField.string("hrc.control.next", "Next symbol") },
+    action = { "str", ProtoField.string("hrc.control.action", "Action") },
+    rejected = { "strs", ProtoField.string("hrc.control.rejected", "Rejected alternative") },
+    pressure = { "nums", ProtoField.double("hrc.control.pressure", "Normalised pressure") },
+    colour = { "strs", ProtoField.string("hrc.control.colour", "Pressure colour") },
 }
 -- message type -> { required fields }, { optional fields }
 local MESSAGES = {
@@ -131,6 +145,9 @@ local MESSAGES = {
     status_request = { {}, {} },
     status = { { "uptime_s" }, { "counters" } },
     stop = { {}, { "reason" } },
+    explanation = { { "event", "t_s", "n" },
+        { "decoder", "gesture", "prob", "history", "parse", "next", "action", "reason", "rejected",
+          "pressure", "colour" } },
 }
 
 -- trailer
@@ -636,6 +653,32 @@ local function add_known(tree, tvb, key, node)
         end
         for _, v in ipairs(node.v) do
             tree:add(field, tvb:range(v.off, v.len), v.v)
+        end
+    elseif kind == "nums" then
+        if node.t ~= "array" then return false end
+        for _, v in ipairs(node.v) do
+            if v.t == "float" then
+                if not is_finite(v.v) then return false end
+            elseif v.t ~= "uint" and v.t ~= "int" then
+                return false
+            end
+        end
+        for _, v in ipairs(node.v) do
+            local x = v.t == "float" and v.v or tonumber(tostring(v.v))
+            tree:add(field, tvb:range(v.off, v.len), x)
+        end
+    elseif kind == "nummap" then
+        if node.t ~= "map" then return false end
+        for _, kv in ipairs(node.v) do
+            local vt = kv[2].t
+            if kv[1].t ~= "str" or not (vt == "uint" or vt == "int" or vt == "float") then
+                return false
+            end
+            if vt == "float" and not is_finite(kv[2].v) then return false end
+        end
+        for _, kv in ipairs(node.v) do
+            tree:add(field, tvb:range(kv[1].off, kv[1].len + kv[2].len),
+                kv[1].v .. " = " .. render(kv[2], true))
         end
     elseif kind == "map" then
         if node.t ~= "map" then return false end
