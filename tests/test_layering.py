@@ -42,6 +42,8 @@ LAYERS: dict[str, int] = {
     "hrc.robot": 3,
     "hrc.train": 3,
     "hrc.xarm": 2,
+    "hrc.faults": 2,
+    "hrc.faults.system": 3,
     "hrc.xarm.wire": 1,
     "hrc.xarm.controller": 1,
     "hrc.xarm.record": 1,
