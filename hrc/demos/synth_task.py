@@ -236,7 +236,7 @@ def _human_rows(
     press = np.clip(np.rint(press) + rng.integers(-2, 3, press.shape), 0, 255)
     rows = np.zeros((len(rel), len(HUMAN_COLUMNS)))
     session = int(rng.integers(1, 2**31)) | 1
-    offset = float(rng.uniform(-1_000.0, 50_000.0))  # robot clock - human clock
+    offset = float(rng.uniform(-1_000.0, t0 - 1_000.0))  # robot clock - human clock (> 0 both)
     t_s = t0 + rel + rng.uniform(2e-4, 9e-4, len(rel))  # LAN delay on the way
     t_s = np.maximum.accumulate(t_s + np.arange(len(t_s)) * 1e-9)
     rows[:, 0] = session
