@@ -38,6 +38,7 @@ def _floats(text: str) -> tuple[float, ...]:
 def _cmd_train(args: argparse.Namespace) -> int:
     from hrc.learn.demo_sequences import load_sequences  # noqa: PLC0415
     from hrc.learn.sequences import classes_from_labels, encode_labels  # noqa: PLC0415
+    from hrc.robot.intent.model_spec import max_pressure_of  # noqa: PLC0415
     from hrc.train.export import export_intent  # noqa: PLC0415
     from hrc.train.intent import TrainConfig, train_intent  # noqa: PLC0415
     from hrc.train.progress import ProgressBar  # noqa: PLC0415
@@ -71,7 +72,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     progress = None if args.quiet else ProgressBar(cfg.epochs, sys.stderr)
     trained = train_intent(data, classes, groups, cfg, progress=progress)
     held = [seqs[i].features for i in trained.val_indices] or [s.features for s in seqs]
-    report = export_intent(trained, args.output, held_out=held)
+    report = export_intent(
+        trained, args.output, held_out=held, max_pressure=max_pressure_of(s.features for s in seqs)
+    )
     h = trained.history
     best = next(e for e in h.epochs if e.epoch == h.best_epoch)
     print_json(

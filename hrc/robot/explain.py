@@ -36,12 +36,10 @@ from hrc.errors import TransportError
 from hrc.fingers import FINGERS
 from hrc.robot.intent.decision import Decision
 from hrc.robot.intent.gep_decoder import GepDecoder, allowed_after
+from hrc.robot.intent.model_spec import DEFAULT_MAX_PRESSURE
 from hrc.wire import ControlDatagram, encode_control
 from hrc.wire.control import EXPLANATION_LIMITS, Explanation
 
-#: The largest pressure of a model that does not record its demonstrations'
-#: maximum (the glove's byte range).
-DEFAULT_MAX_PRESSURE: Final[float] = 255.0
 #: Frames of the decoder's probabilities kept for a record's ``history``.
 HISTORY_FRAMES: Final[int] = EXPLANATION_LIMITS["history"]
 #: A class whose probability reached this in the history window was an alternative.

@@ -30,6 +30,7 @@ from hrc.learn.evaluate import evaluate, write_report
 from hrc.learn.report import report_dict
 from hrc.learn.sequences import classes_from_labels, encode_labels
 from hrc.robot.intent.decision import DecisionConfig
+from hrc.robot.intent.model_spec import max_pressure_of
 from hrc.train.export import export_intent
 from hrc.train.intent import TrainConfig, train_intent
 from hrc.train.progress import ProgressBar
@@ -106,7 +107,12 @@ def build_bundle(
     trained = train_intent(data, classes, groups, cfg, progress=bar)
     held_seqs, _ = load_sequences([held_dir], float("inf"))
     model_path = out / "intent.onnx"
-    export = export_intent(trained, model_path, held_out=[s.features for s in held_seqs])
+    export = export_intent(
+        trained,
+        model_path,
+        held_out=[s.features for s in held_seqs],
+        max_pressure=max_pressure_of(s.features for s in seqs),
+    )
 
     dcfg = DecisionConfig(
         threshold=cfg.threshold,

@@ -23,7 +23,7 @@ from hrc.errors import HrcError
 from hrc.learn.history import history_path
 from hrc.learn.sequences import normalise
 from hrc.robot.intent.build import save_model
-from hrc.robot.intent.model_spec import ModelSpec
+from hrc.robot.intent.model_spec import DEFAULT_MAX_PRESSURE, ModelSpec
 from hrc.robot.intent.onnx_model import IntentModel
 from hrc.train.intent import TrainedIntent
 from hrc.train.net import whole_sequence_probs
@@ -63,6 +63,7 @@ def export_intent(
     held_out: Sequence[FloatArray],
     tolerance: float = TOLERANCE,
     threshold: float | None = None,
+    max_pressure: float | None = None,
 ) -> ExportReport:
     """Write ``path`` (+ its ``.history.json``) and check it on ``held_out`` raw sequences."""
     if not held_out:
@@ -74,6 +75,8 @@ def export_intent(
         mean=tuple(float(v) for v in trained.mean),
         std=tuple(float(v) for v in trained.std),
         threshold=trained.config.threshold if threshold is None else threshold,
+        # The training demonstrations' largest pressure (explanations normalise by it).
+        max_pressure=DEFAULT_MAX_PRESSURE if max_pressure is None else max_pressure,
         source=str(p),
     )
     save_model(p, trained.weights, spec)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Final
 
@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hrc.errors import ConfigError
-from hrc.robot.intent.features import FEATURE_SPEC_VERSION, N_FEATURES
+from hrc.robot.intent.features import DT_INDEX, FEATURE_SPEC_VERSION, N_FEATURES, N_POSITIONS
 
 PREFIX: Final[str] = "hrc.intent."
 KEY_CLASSES: Final[str] = PREFIX + "classes"
@@ -30,6 +30,10 @@ KEY_LAYERS: Final[str] = PREFIX + "layers"
 #: Where (x - mean) / std is applied; only "outside" (FeatureBuilder) exists today.
 KEY_NORMALISATION: Final[str] = PREFIX + "normalisation"
 NORMALISATION_OUTSIDE: Final[str] = "outside"
+#: Optional (older models lack it): the largest glove pressure in the training
+#: demonstrations, which explanations normalise by (docs/explanations.md).
+KEY_MAX_PRESSURE: Final[str] = PREFIX + "max_pressure"
+DEFAULT_MAX_PRESSURE: Final[float] = 255.0
 
 ALL_KEYS: Final[tuple[str, ...]] = (
     KEY_CLASSES,
@@ -46,6 +50,16 @@ THESIS_CLASSES: Final[tuple[str, ...]] = ("stand", "wave", "grab")
 THESIS_LAYERS: Final[tuple[int, ...]] = (128, 64, 64, 32, 32, 16)
 
 
+def max_pressure_of(features: Iterable[npt.NDArray[np.floating]]) -> float:
+    """The largest raw pressure in feature matrices (T x 21, before normalisation):
+    what ``max_pressure`` records; the default when there is none above 0."""
+    peak = 0.0
+    for x in features:
+        if len(x):
+            peak = max(peak, float(np.max(x[:, N_POSITIONS:DT_INDEX])))
+    return peak if math.isfinite(peak) and peak > 0 else DEFAULT_MAX_PRESSURE
+
+
 @dataclass(frozen=True, slots=True)
 class ModelSpec:
     """What the daemon must know about a model besides its weights."""
@@ -58,6 +72,7 @@ class ModelSpec:
     feature_spec_version: int = FEATURE_SPEC_VERSION
     n_features: int = N_FEATURES
     normalisation: str = NORMALISATION_OUTSIDE
+    max_pressure: float = DEFAULT_MAX_PRESSURE
     source: str = ""
 
     def __post_init__(self) -> None:
@@ -85,6 +100,8 @@ class ModelSpec:
             raise bad(KEY_STD, "values must be > 0")
         if not 0.0 < self.threshold < 1.0:
             raise bad(KEY_THRESHOLD, f"must be in (0, 1), got {self.threshold}")
+        if not (math.isfinite(self.max_pressure) and self.max_pressure > 0):
+            raise bad(KEY_MAX_PRESSURE, f"must be finite and > 0, got {self.max_pressure}")
         if self.normalisation != NORMALISATION_OUTSIDE:
             raise bad(
                 KEY_NORMALISATION,
@@ -109,6 +126,7 @@ class ModelSpec:
             KEY_THRESHOLD: repr(self.threshold),
             KEY_LAYERS: json.dumps(list(self.layers)),
             KEY_NORMALISATION: self.normalisation,
+            KEY_MAX_PRESSURE: repr(self.max_pressure),
         }
 
     @classmethod
@@ -132,6 +150,9 @@ class ModelSpec:
             feature_spec_version=_int(props[KEY_FEATURE_VERSION], KEY_FEATURE_VERSION, source),
             n_features=_int(props[KEY_N_FEATURES], KEY_N_FEATURES, source),
             normalisation=props[KEY_NORMALISATION],
+            max_pressure=_float(
+                props.get(KEY_MAX_PRESSURE, DEFAULT_MAX_PRESSURE), KEY_MAX_PRESSURE, source
+            ),
             source=source,
         )
 
