@@ -27,8 +27,10 @@ from hrc.glove.message import NOMINAL_PERIOD_S
 from hrc.robot.arm.base import Arm
 from hrc.robot.arm.factory import arm_factory as factory_for
 from hrc.robot.config import RobotConfig
-from hrc.robot.intent.decision import Decision, DecisionPolicy
+from hrc.robot.explain import Explainer, ExplanationRecord, ExplanationSender, JsonLinesLog
+from hrc.robot.intent.decision import Decision
 from hrc.robot.intent.features import FeatureBuilder
+from hrc.robot.intent.gep_decoder import make_decoder
 from hrc.robot.intent.onnx_model import IntentModel
 from hrc.robot.promp import ProMP, load
 from hrc.robot.receiver import AcceptedFrame, FrameReceiver
@@ -72,13 +74,25 @@ class RobotDaemon:
         spec = self.model.spec
         self.features = FeatureBuilder(spec.mean_array(), spec.std_array())
         ic = config.intent
-        self.policy = DecisionPolicy(
-            ic.threshold if ic.threshold is not None else spec.threshold,
+        # [intent] decoder: the threshold policy or the GEP decoder, one interface.
+        self.policy = make_decoder(
+            ic.decoder,
+            threshold=ic.threshold if ic.threshold is not None else spec.threshold,
             min_time_s=ic.min_time_s,
             refractory_s=ic.refractory_s,
             classes=spec.classes,
             max_gap_s=net.stale_ms / 1e3,
+            grammar=ic.grammar,
+            commit_prob=ic.commit_prob,
+            reset_rest_s=ic.reset_rest_s,
+            max_frames=ic.max_frames,
         )
+        # Explanations (docs/explanations.md): records to a log and to listeners.
+        ex = config.explain
+        self.explainer = Explainer(spec.classes, max_pressure=spec.max_pressure, decoder=ic.decoder)
+        self.explain_sender = ExplanationSender(session_id=self.subscription.session_id)
+        self.explain_to = ex.addresses()
+        self.explain_log = JsonLinesLog(ex.log) if ex.log else None
         self.responses: dict[str, ProMP] = {
             g: load(p) for g, p in config.responses.paths().items()
         }
@@ -127,7 +141,9 @@ class RobotDaemon:
         decision = self.policy.feed(
             acc.frame.t_glove_ns / 1e9, probs, response_running=self._busy()
         )
+        self.explainer.observe(probs, acc.frame.pressures, self.policy)
         if decision is not None:
+            self._explain(self.explainer.decision(decision, self.policy))
             self._trigger(decision)
 
     def _gap(self, acc: AcceptedFrame) -> bool:
@@ -148,13 +164,37 @@ class RobotDaemon:
             [round(float(p), 3) for p in decision.probs],
         )
         self.state.decisions.append(decision)
+        n = len(self.state.decisions)
         if traj_model is None:
+            self._explain(
+                self.explainer.action(
+                    decision.t_s, decision.gesture, "none", f"decision #{n}: no response configured"
+                )
+            )
             return  # no response configured for this gesture: logged only
         dt = self.config.servo.period_ms / 1e3
         traj = np.ascontiguousarray(traj_model.mean_trajectory(dt=dt))
         self.servo.send_trajectory(traj)
+        self._explain(
+            self.explainer.action(
+                decision.t_s,
+                decision.gesture,
+                f"{decision.gesture} response (ProMP mean, {len(traj)} steps, "
+                f"{len(traj) * dt:.1f} s)",
+                f"decision #{n}",
+            )
+        )
         self.state.responses.append((decision.gesture, time.monotonic_ns()))
         self.state.running = True
+
+    def _explain(self, record: ExplanationRecord) -> None:
+        """To the JSON-lines log and every ``[explain] send_to`` listener."""
+        if self.explain_log is not None:
+            self.explain_log.write(record)
+        if self.explain_to and self._transport is not None:
+            data = self.explain_sender.datagram(record)
+            for addr in self.explain_to:
+                self._transport.sendto(data, addr)
 
     # -- life cycle ----------------------------------------------------------------
 
@@ -246,6 +286,8 @@ class RobotDaemon:
                 loop.remove_signal_handler(sig)
             self._send(self.subscription.unsubscribe())
             transport.close()
+            if self.explain_log is not None:
+                self.explain_log.close()
             await asyncio.to_thread(self.servo.close)
 
     def _supervise(self) -> None:
@@ -270,6 +312,14 @@ class RobotDaemon:
             return
         for result in self.servo.results[self._results_seen :]:
             self.state.running = False
+            last = self.state.decisions[-1] if self.state.decisions else None
+            self._explain(
+                self.explainer.done(
+                    last.t_s if last else 0.0,
+                    last.gesture if last else "",
+                    f"arm error {result.arm_error}" if result.arm_error else "completed",
+                )
+            )
             if result.arm_error != 0:
                 self.state.fault = f"arm error {result.arm_error}: {result.arm_message}"
                 self._arm_fault = True
