@@ -26,6 +26,7 @@ Deterministic in (seed, index).
 
 from __future__ import annotations
 
+import itertools
 import math
 import zlib
 from collections.abc import Sequence
@@ -131,7 +132,7 @@ def _track(steps: Sequence[_Step], t: FloatArray, side: str, rest: FloatArray,
             continue
         u = (t[inside] - st.start_s) / st.duration_s
         seg = np.empty((int(inside.sum()), len(rest)))
-        for (u0, a), (u1, b) in zip(keys, keys[1:], strict=False):
+        for (u0, a), (u1, b) in itertools.pairwise(keys):
             m = (u >= u0) & (u <= u1)
             s = _minjerk((u[m] - u0) / (u1 - u0))
             seg[m] = a + (b - a) * s[:, None]
@@ -215,7 +216,7 @@ class TaskDemo:
 
 
 def _human_rows(
-    steps: Sequence[_Step], rest: FloatArray, total: float, t0: float,
+    steps: Sequence[_Step], rest: FloatArray, total: float, t0: float, *,
     opt: TaskSynthOptions, rng: np.random.Generator,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(robot-clock times, human.csv rows, demo-relative times)."""
@@ -257,9 +258,9 @@ def synth_task_demo(index: int, seed: int, options: TaskSynthOptions | None = No
     steps, h_rest, r_rest, total = _plan(index, seed, opt)
     rng = _rng(seed, index, 1)
     t0 = float(rng.uniform(2_000.0, 90_000.0))
-    h_t, rows, rel = _human_rows(steps, h_rest, total, t0, opt, rng)
+    h_t, rows, rel = _human_rows(steps, h_rest, total, t0, opt=opt, rng=rng)
     n = math.floor(total / ROBOT_DT) + 1
-    r_rel = np.arange(n) * ROBOT_DT
+    r_rel: FloatArray = np.arange(n, dtype=np.float64) * ROBOT_DT
     r_state = _track(steps, r_rel, "robot", r_rest, steps[-1].robot[-1][1])
     q = r_state[:, :7].copy()
     q[:, :6] += rng.normal(0.0, opt.joint_noise_rad, (n, 6))

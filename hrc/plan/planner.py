@@ -183,9 +183,10 @@ class Planner:
         if col.complete:
             grammar_p[None] = math.exp(col.log_sentence - col.log_prefix)
         if len(self._prefix) >= self.max_steps:
-            return self._finish(REASON_BUDGET, grammar_p.get(None, 0.0), 1.0, 1.0, (), "")
+            return self._finish(REASON_BUDGET, grammar_p.get(None, 0.0), 1.0, 1.0, alts=(),
+                                model_name="")
         if not grammar_p:
-            return self._finish(REASON_DEAD_END, 0.0, 1.0, 1.0, (), "")
+            return self._finish(REASON_DEAD_END, 0.0, 1.0, 1.0, alts=(), model_name="")
         probs, model_name = self._model_probs(state)
         model_p = {k: float(probs[self._index[k]] if k is not None else probs[self._end_index])
                    for k in grammar_p}
@@ -211,7 +212,7 @@ class Planner:
                            f"repeat cap: {self.max_repeats} in a row") for k in capped]
         if best is None:
             return self._finish(REASON_GOAL, grammar_p[None], model_p[None], score[None],
-                                tuple(alts), model_name)
+                                alts=tuple(alts), model_name=model_name)
         name = g.classes[best]
         scanned = col.scan(best)
         assert scanned is not None  # best came from next_terminals
@@ -225,7 +226,7 @@ class Planner:
     def _name(self, k: int | None) -> str | None:
         return None if k is None else self.grammar.classes[k]
 
-    def _finish(self, reason: str, gp: float, mp: float, score: float,
+    def _finish(self, reason: str, gp: float, mp: float, score: float, *,
                 alts: tuple[Candidate, ...], model_name: str) -> PlanStep:
         step = PlanStep(len(self._steps), self.prefix, None, reason, gp, mp, score, alts,
                         self._col.complete, model_name)

@@ -48,11 +48,11 @@ def action_trajectory(
         raise ConfigError(f"start pose must be {promp.dims} finite values, got {q0.shape}")
     if not 0.0 < blend <= 1.0:
         raise ConfigError(f"blend must be in (0, 1], got {blend}")
-    traj = promp.condition_start(q0, sigma=sigma).mean_trajectory(dt=dt)
+    traj: FloatArray = promp.condition_start(q0, sigma=sigma).mean_trajectory(dt=dt)
     u = np.linspace(0.0, 1.0, len(traj)) / blend
     u = np.clip(u, 0.0, 1.0)
     fade = 1.0 - u * u * u * (10 - 15 * u + 6 * u * u)
-    traj = traj + (q0 - traj[0])[None, :] * fade[:, None]
+    traj += (q0 - traj[0])[None, :] * fade[:, None]
     lim = limits or JointLimits()
     traj[:, 6] = np.clip(traj[:, 6], lim.gripper_min, lim.gripper_max)
     check_limits(traj, dt, lim)

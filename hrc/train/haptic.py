@@ -156,12 +156,13 @@ def load_haptic_data(paths: Sequence[str | Path], actions: Sequence[str]) -> Hap
 class Standardise(nn.Module):
     def __init__(self, mean: F32, std: F32) -> None:
         super().__init__()
+        self.mean: torch.Tensor
+        self.std: torch.Tensor
         self.register_buffer("mean", torch.from_numpy(mean.copy()))
         self.register_buffer("std", torch.from_numpy(std.copy()))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out: torch.Tensor = (x - self.mean) / self.std
-        return out
+        return (x - self.mean) / self.std
 
 
 class Autoencoder(nn.Module):
@@ -312,7 +313,7 @@ def train_haptic(
             x = net.human_norm(human[b])
             loss = nn.functional.mse_loss(net.ae(x), x)
             opt.zero_grad()
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]
             opt.step()
             total += loss.item() * len(b)
         ae_loss = total / len(train)
@@ -333,7 +334,7 @@ def train_haptic(
             mse = nn.functional.mse_loss(net.robot_embedding(robot[b]), z_human[b])
             loss = ce + cfg.beta * mse
             opt.zero_grad()
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]
             opt.step()
             total_map += mse.item() * len(b)
         map_loss = total_map / len(train)
@@ -377,8 +378,8 @@ def build_onnx(trained: TrainedHaptic) -> onnx.ModelProto:
         return name
 
     nodes: list[onnx.NodeProto] = []
-    mean = net.robot_norm.mean.numpy()  # type: ignore[operator]
-    std = net.robot_norm.std.numpy()  # type: ignore[operator]
+    mean = net.robot_norm.mean.numpy()
+    std = net.robot_norm.std.numpy()
     nodes += [
         helper.make_node("Sub", [INPUT_ROBOT, const("r_mean", mean)], ["r0"]),
         helper.make_node("Div", ["r0", const("r_std", std)], ["r"]),
