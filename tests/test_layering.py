@@ -49,6 +49,8 @@ LAYERS: dict[str, int] = {
     "hrc.xarm.record": 1,
     "hrc.demos": 3,
     "hrc.demos.format": 1,
+    "hrc.demos.actions": 1,
+    "hrc.plan": 3,
     "hrc.learn": 3,
     "hrc.ops": 3,
     "hrc.cli": 4,
