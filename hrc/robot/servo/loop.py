@@ -96,15 +96,25 @@ class ServoLoop:
         self.limiter: SafetyLimiter | None = None
 
     def run_trajectory(self, traj: FloatArray, *, stop_event: StopEvent) -> RunResult:
-        """Move smoothly to ``traj[0]``, replay every row, brake to rest and hold."""
+        """Move smoothly to ``traj[0]``, replay every row, brake to rest and hold.
+
+        An arm already in error gets no command: the result carries its code.
+        """
         traj = np.asarray(traj, dtype=np.float64)
         if traj.ndim != 2 or traj.shape[1] != N_JOINTS + 1 or traj.shape[0] == 0:
             raise ConfigError(f"trajectory must be (N, {N_JOINTS + 1}), got {traj.shape}")
+        if self.arm.error_code != 0:
+            # Never command an arm in error: only an explicit recover clears it.
+            t = self.clock.now_ns()
+            return RunResult(0, 0, 0, 0, False, self.arm.error_code, 0, t, self._arm_message())
         dt = self.period_ns / 1e9
         now_q = np.asarray(self.arm.joints(), dtype=np.float64)
         limiter = SafetyLimiter(self.limits, dt, now_q[:N_JOINTS], float(now_q[N_JOINTS]))
         self.limiter = limiter
-        approach = smooth_move(limiter.q, traj[0, :N_JOINTS], self.limits, dt)
+        # A non-finite joint in the first row holds that joint where it is (as the
+        # limiter holds on a non-finite target) instead of failing the run.
+        first = np.where(np.isfinite(traj[0, :N_JOINTS]), traj[0, :N_JOINTS], limiter.q)
+        approach = smooth_move(limiter.q, first, self.limits, dt)
         with gc_paused():
             return self._run(traj, approach, limiter, stop_event, float(now_q[N_JOINTS]))
 
