@@ -146,7 +146,9 @@ class ExplanationRecord:
         """A one-line summary for a terminal (``hrc-robot explain``)."""
         parts = [f"{self.t_s:10.3f}", f"#{self.n}", f"{self.event:<8}"]
         if self.gesture:
-            parts.append(f"{self.gesture} p={self.prob:.2f}")
+            parts.append(
+                f"{self.gesture} p={self.prob:.2f}" if self.event == "decision" else self.gesture
+            )
         if self.parse:
             parts.append("parse [" + " ".join(self.parse) + "]")
         if self.next:
