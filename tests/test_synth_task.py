@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -148,10 +149,8 @@ def test_truncated_is_an_error_or_a_prefix_of_the_actions(cut: int) -> None:
 @given(st.text(max_size=300))
 def test_garbage_is_a_config_error_never_a_crash(junk: str) -> None:
     for text in (junk, ",".join(HEADER) + "\n" + junk):
-        try:
+        with contextlib.suppress(ConfigError):
             parse_actions(text)
-        except ConfigError:
-            pass
 
 
 @settings(max_examples=60, deadline=None)
@@ -160,7 +159,5 @@ def test_corrupted_bytes(positions: list[int], ch: str) -> None:
     b = list(TEXT)
     for p in positions:
         b[p] = ch
-    try:
+    with contextlib.suppress(ConfigError):
         parse_actions("".join(b))
-    except ConfigError:
-        pass

@@ -134,10 +134,11 @@ def load_haptic_data(paths: Sequence[str | Path], actions: Sequence[str]) -> Hap
         assert demo.path is not None
         recs = read_actions(demo.path)
         check_actions(demo, recs)
-        for i, rec in enumerate(recs):
+        for rec in recs:
             if rec.label not in acts:
                 raise ConfigError(f"action {rec.label!r} is not one of {acts}",
                                   source=str(demo.path))
+        for i, rec in enumerate(recs):
             human.append(human_postcondition(demo, rec.end_row))
             robot.append(rec.robot)
             prev.append(acts.index(rec.label))
