@@ -18,6 +18,7 @@ Rules, per step ``feed(t_s, probs, response_running=...)``:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -72,13 +73,7 @@ class DecisionCounters:
     suppressed_refractory: int = 0
 
     def as_dict(self) -> dict[str, int]:
-        return {
-            "steps": self.steps,
-            "triggers": self.triggers,
-            "gaps": self.gaps,
-            "suppressed_running": self.suppressed_running,
-            "suppressed_refractory": self.suppressed_refractory,
-        }
+        return dataclasses.asdict(self)
 
 
 class DecisionPolicy:

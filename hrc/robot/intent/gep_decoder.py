@@ -49,7 +49,7 @@ import numpy.typing as npt
 from hrc.errors import ConfigError
 from hrc.gep import Grammar, OnlineParser, ParseState, builtin_grammar, load_grammar, parse_grammar
 from hrc.gep.earley import Column
-from hrc.robot.intent.decision import Decision, DecisionPolicy
+from hrc.robot.intent.decision import Decision, DecisionCounters, DecisionPolicy
 from hrc.robot.intent.model_spec import THESIS_CLASSES
 
 #: The grammar used when ``[intent] grammar = ""``.
@@ -115,12 +115,9 @@ class GepConfig:
 
 
 @dataclass(slots=True)
-class GepCounters:
-    steps: int = 0
-    triggers: int = 0
-    gaps: int = 0
-    suppressed_running: int = 0
-    suppressed_refractory: int = 0
+class GepCounters(DecisionCounters):
+    """The threshold policy's counters and the parser's own."""
+
     #: A gesture candidate while another gesture's episode had not ended with a stand.
     suppressed_open: int = 0
     #: Parse restarts at safe points (certain rest) and forced ones (max_frames).
@@ -128,19 +125,6 @@ class GepCounters:
     forced_resets: int = 0
     #: Frames on which a budget cut the search (the parse is then not proven best).
     inexact: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        return {
-            "steps": self.steps,
-            "triggers": self.triggers,
-            "gaps": self.gaps,
-            "suppressed_running": self.suppressed_running,
-            "suppressed_refractory": self.suppressed_refractory,
-            "suppressed_open": self.suppressed_open,
-            "resets": self.resets,
-            "forced_resets": self.forced_resets,
-            "inexact": self.inexact,
-        }
 
 
 def grammar_for(path: str, classes: Sequence[str]) -> Grammar:
