@@ -57,7 +57,7 @@ from hrc.mocap.sim import GestureSchedule as Schedule
 from hrc.mocap.sim import Segment, SimHand
 from hrc.mocap.source import MocapPipeline
 from hrc.robot.receiver import AcceptedFrame, FrameReceiver
-from hrc.robot.servo.limits import JointLimits
+from hrc.robot.servo.limits import JointLimits, check_limits
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -393,20 +393,6 @@ def _robot_rows(
     q[:, 6] = np.round(q[:, 6], 1)
     check_limits(q, ROBOT_DT, opt.limits)
     return t, q
-
-
-def check_limits(q: FloatArray, dt: float, limits: JointLimits, share: float = 1.0) -> None:
-    """Raise ConfigError if ``q`` (M, 7) leaves the position/speed limits (x ``share``)."""
-    j = q[:, :6]
-    if np.any(j < limits.lower_array()) or np.any(j > limits.upper_array()):
-        raise ConfigError("a joint leaves its position range")
-    if len(q) > 1:
-        speed = float(np.max(np.abs(np.diff(j, axis=0)))) / dt
-        if speed > limits.max_speed * share:
-            raise ConfigError(f"joint speed {speed:.3f} rad/s over the limit")
-    g = q[:, 6]
-    if np.any(g < limits.gripper_min) or np.any(g > limits.gripper_max):
-        raise ConfigError("gripper outside its range")
 
 
 def truth_labels_at(plan: Plan, t_glove_ns: npt.ArrayLike) -> tuple[str, ...]:

@@ -40,10 +40,10 @@ import numpy.typing as npt
 
 from hrc.demos.actions import N_ROBOT_HAPTIC, ActionRecord, write_actions
 from hrc.demos.format import CLOCK, HUMAN_COLUMNS, STAND, DemoMeta, Demonstration, write_demo
-from hrc.demos.synth import GRIPPER_OPEN, Q_HOME, check_limits
+from hrc.demos.synth import GRIPPER_OPEN, Q_HOME
 from hrc.errors import ConfigError
 from hrc.glove.message import NOMINAL_PERIOD_S
-from hrc.robot.servo.limits import JointLimits
+from hrc.robot.servo.limits import JointLimits, check_limits
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -23,14 +23,13 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from hrc.demos.synth import check_limits
 from hrc.errors import ConfigError
 from hrc.plan.haptic_model import read_haptic_state
 from hrc.plan.planner import Planner, PlanStep
 from hrc.plan.task import Task
 from hrc.robot.arm.base import Arm
 from hrc.robot.promp import DT, ProMP
-from hrc.robot.servo.limits import JointLimits
+from hrc.robot.servo.limits import JointLimits, check_limits
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -230,3 +230,17 @@ def smooth_move(
     path = a + frac[:, None] * delta[None, :]
     path[-1] = b
     return path
+
+
+def check_limits(q: FloatArray, dt: float, limits: JointLimits, share: float = 1.0) -> None:
+    """Raise ConfigError if ``q`` (M, 7) leaves the position/speed limits (x ``share``)."""
+    j = q[:, :6]
+    if np.any(j < limits.lower_array()) or np.any(j > limits.upper_array()):
+        raise ConfigError("a joint leaves its position range")
+    if len(q) > 1:
+        speed = float(np.max(np.abs(np.diff(j, axis=0)))) / dt
+        if speed > limits.max_speed * share:
+            raise ConfigError(f"joint speed {speed:.3f} rad/s over the limit")
+    g = q[:, 6]
+    if np.any(g < limits.gripper_min) or np.any(g > limits.gripper_max):
+        raise ConfigError("gripper outside its range")
