@@ -8,7 +8,15 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from hrc.cli import robot_arm, robot_demos, robot_explain, robot_gep, robot_plan, robot_train
+from hrc.cli import (
+    robot_arm,
+    robot_demos,
+    robot_explain,
+    robot_gep,
+    robot_plan,
+    robot_reliability,
+    robot_train,
+)
 from hrc.cli.common import base_parser, print_json, run_main
 from hrc.errors import DecodeError
 
@@ -161,7 +169,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bs.add_argument("--json", help="write the results as JSON here")
     bs.set_defaults(func=_cmd_bench_servo)
-    for topic in (robot_arm, robot_demos, robot_explain, robot_gep, robot_plan, robot_train):
+    for topic in (
+        robot_arm,
+        robot_demos,
+        robot_explain,
+        robot_gep,
+        robot_plan,
+        robot_train,
+        robot_reliability,
+    ):
         topic.register(sub, bsub)
     return p
 

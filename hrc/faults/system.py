@@ -59,6 +59,33 @@ def gesture_schedule(gesture: str, lead_s: float, seconds: float, seed: int = 0)
     return GestureSchedule(segs, seed)
 
 
+def robot_config(
+    human: tuple[str, int],
+    bind_port: int = 0,
+    *,
+    responses: bool = True,
+    stale_ms: float = 100.0,
+    lease_ms: int = 3000,
+) -> RobotConfig:
+    """The bundled intent model (and ProMPs, with ``responses``) on the sim arm."""
+    return RobotConfig(
+        intent=IntentConfig(model=str(bundled(INTENT))),
+        network=RobotNetworkConfig(
+            human_host=human[0],
+            human_port=human[1],
+            bind_port=bind_port,
+            stale_ms=stale_ms,
+            lease_ms=lease_ms,
+        ),
+        responses=(
+            ResponsesConfig(**{g: str(bundled(f)) for g, f in RESPONSES.items()})
+            if responses
+            else ResponsesConfig()
+        ),
+        arm=SimArmConfig(),
+    )
+
+
 @dataclass
 class SystemConfig:
     schedule: GestureSchedule = field(default_factory=stand_schedule)
@@ -106,22 +133,12 @@ class LoopbackSystem:
     def robot_config(self) -> RobotConfig:
         c = self.config
         target = self.relay.address if self.relay is not None else ("127.0.0.1", self.human_port)
-        responses = (
-            ResponsesConfig(**{g: str(bundled(f)) for g, f in RESPONSES.items()})
-            if c.responses
-            else ResponsesConfig()
-        )
-        return RobotConfig(
-            intent=IntentConfig(model=str(bundled(INTENT))),
-            network=RobotNetworkConfig(
-                human_host=target[0],
-                human_port=target[1],
-                bind_port=self.robot_port,
-                stale_ms=c.stale_ms,
-                lease_ms=c.lease_ms,
-            ),
-            responses=responses,
-            arm=SimArmConfig(),
+        return robot_config(
+            target,
+            self.robot_port,
+            responses=c.responses,
+            stale_ms=c.stale_ms,
+            lease_ms=c.lease_ms,
         )
 
     # -- the parts ----------------------------------------------------------------------
