@@ -197,3 +197,13 @@ def test_thesis_loop_runs():
     thesis_loop(arm, traj)
     assert time.monotonic() - t >= 20 * 0.004 * 0.9
     assert len(arm.commands) == 20
+
+
+def test_a_run_reports_the_pose_it_ended_at():
+    arm = SimArm(q0=[0.0] * 7)
+    traj = np.zeros((50, 7))
+    traj[:, 0] = np.linspace(0.0, 0.05, 50)
+    traj[:, 6] = 300.0
+    res = ServoLoop(arm, JointLimits()).run_trajectory(traj, stop_event=threading.Event())
+    assert res.final_q == tuple(arm.joints())
+    assert res.final_q[0] == pytest.approx(0.05, abs=1e-9)

@@ -18,7 +18,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from hrc.errors import ConfigError
+from hrc.errors import ConfigError, HrcError
 from hrc.robot.arm.base import Arm
 from hrc.robot.servo.clock import Clock, MonotonicClock
 from hrc.robot.servo.limits import N_JOINTS, JointLimits, SafetyLimiter, smooth_move
@@ -55,6 +55,8 @@ class RunResult:
     duration_ns: int
     t0_ns: int  # the grid: deadline k is t0_ns + k * period_ns
     arm_message: str = ""  # the arm's last fault when arm_error != 0
+    #: The arm's pose when the run ended (6 joints + gripper); () when unreadable.
+    final_q: tuple[float, ...] = ()
 
 
 @contextmanager
@@ -178,7 +180,16 @@ class ServoLoop:
             duration_ns=clock.now_ns() - t0,
             t0_ns=t0,
             arm_message=self._arm_message(),
+            final_q=self._final_q(),
         )
+
+    def _final_q(self) -> tuple[float, ...]:
+        if self.arm.error_code != 0:
+            return ()
+        try:
+            return tuple(float(x) for x in self.arm.joints())
+        except (HrcError, OSError):  # a link that just failed: the error says so
+            return ()
 
     def _arm_message(self) -> str:
         if self.arm.error_code == 0:
