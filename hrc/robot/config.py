@@ -108,7 +108,8 @@ class ExplainConfig:
 
 @dataclass(frozen=True, slots=True)
 class ResponsesConfig:
-    """The ProMP (``hrc.robot.promp`` .npz) replayed for each gesture; "" = none."""
+    """What each gesture triggers: a ProMP file (``hrc.robot.promp`` .npz/.promp), or a
+    task (a folder with task.json, or ``task:NAME``) planned action by action; "" = none."""
 
     wave: str = ""
     grab: str = ""
@@ -174,6 +175,17 @@ class RobotConfig:
 
 #: A model path ``bundled:intent.onnx`` names a file shipped with hrc (hrc/models).
 BUNDLED = "bundled:"
+#: A response ``task:handover`` names a task shipped with hrc (hrc/tasks/handover):
+#: a planned sentence of actions instead of one ProMP (docs/planner.md).
+TASK = "task:"
+TASK_MANIFEST = "task.json"
+
+
+def _shipped_task(name: str, source: str, key: str) -> Path:
+    folder = Path(__file__).resolve().parents[1] / "tasks" / name
+    if not name or not (folder / TASK_MANIFEST).is_file():
+        raise ConfigError(f"no shipped task {name!r} (hrc/tasks/)", source=source, key=key)
+    return folder / TASK_MANIFEST
 
 
 def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
@@ -187,7 +199,11 @@ def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
                 return str(bundled(p[len(BUNDLED) :]))
             except ConfigError as exc:
                 raise ConfigError(exc.problem, source=str(path), key=key) from None
+        if p.startswith(TASK):
+            return str(_shipped_task(p[len(TASK) :], str(path), key))
         q = (base / os.path.expanduser(p)).resolve()
+        if q.is_dir() and (q / TASK_MANIFEST).is_file():
+            return str(q / TASK_MANIFEST)  # a task folder: a planned response
         if not q.is_file():
             raise ConfigError(f"file {q} does not exist", source=str(path), key=key)
         return str(q)
