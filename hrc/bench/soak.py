@@ -77,11 +77,22 @@ class SoakResult:
         return not self.problems
 
 
-async def _soak(minutes: float, sample_s: float, seed: int, rss_slack_mb: float) -> SoakResult:
+def _singletons() -> tuple[set[int], set[int]]:
+    """multiprocessing's resource tracker: one process and one pipe, started on the
+    first spawn and kept for the interpreter's life (not a leak)."""
+    from multiprocessing import resource_tracker  # noqa: PLC0415
+
+    tracker = resource_tracker._resource_tracker
+    fd, pid = getattr(tracker, "_fd", None), getattr(tracker, "_pid", None)
+    return ({fd} if fd is not None else set()), ({pid} if pid is not None else set())
+
+
+def open_fd_set() -> set[int]:
+    return {int(f) for f in os.listdir("/proc/self/fd")}
+
+
+async def _soak(minutes: float, sample_s: float, seed: int, res: SoakResult) -> None:
     seconds = minutes * 60.0
-    res = SoakResult(minutes=minutes)
-    fds_before = open_fds()
-    kids_before = children()
     cfg = SystemConfig(
         schedule=soak_schedule(seconds, seed), down=FaultSpec(loss=0.01, jitter_s=0.002), seed=seed
     )
@@ -124,9 +135,6 @@ async def _soak(minutes: float, sample_s: float, seed: int, rss_slack_mb: float)
             "relay": s.relay.counters if s.relay is not None else {},
         }
         _check_counters(rd.status(), len(rd.servo.results), len(rd.state.responses), res)
-    await asyncio.sleep(0.5)  # children reaped, sockets closed
-    _check_leaks(res, fds_before, kids_before, rss_slack_mb)
-    return res
 
 
 def _check_counters(st: dict[str, Any], results: int, responses: int, res: SoakResult) -> None:
@@ -138,11 +146,14 @@ def _check_counters(st: dict[str, Any], results: int, responses: int, res: SoakR
         res.problems.append(f"{st['decisions']} decisions for {res.gestures_played} gestures")
 
 
-def _check_leaks(res: SoakResult, fds_before: int, kids_before: list[int], slack: float) -> None:
-    fds_after, kids_after = open_fds(), children()
-    if fds_after > fds_before:
-        res.problems.append(f"file descriptors {fds_before} before, {fds_after} after")
-    leaked = sorted(set(kids_after) - set(kids_before))
+def _check_leaks(
+    res: SoakResult, fds_before: set[int], kids_before: list[int], slack: float
+) -> None:
+    one_fd, one_pid = _singletons()
+    fds_after = open_fd_set() - one_fd
+    if fds_after - fds_before:
+        res.problems.append(f"file descriptors left open: {sorted(fds_after - fds_before)}")
+    leaked = sorted(set(children()) - set(kids_before) - one_pid)
     if leaked:
         res.problems.append(f"child processes left behind: {leaked}")
     rss = [x["rss_mb"] for x in res.samples]
@@ -160,7 +171,13 @@ def _check_leaks(res: SoakResult, fds_before: int, kids_before: list[int], slack
 def run(
     minutes: float = 30.0, *, sample_s: float = 10.0, seed: int = 0, rss_slack_mb: float = 8.0
 ) -> SoakResult:
-    return asyncio.run(_soak(minutes, sample_s, seed, rss_slack_mb))
+    """Leaks are judged after the event loop is closed: what is left is leaked."""
+    res = SoakResult(minutes=minutes)
+    fds_before, kids_before = open_fd_set(), children()
+    asyncio.run(_soak(minutes, sample_s, seed, res))
+    time.sleep(0.3)  # the last children are reaped
+    _check_leaks(res, fds_before, kids_before, rss_slack_mb)
+    return res
 
 
 def format_table(r: SoakResult) -> str:
