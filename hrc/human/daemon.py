@@ -145,6 +145,7 @@ class HumanDaemon:
             "datagrams_sent": s.datagrams_sent,
             "send_errors": s.send_errors,
             "subscribers": len(self.table.targets(now)),
+            "capture_failed": self.capture.failed if self.capture is not None else "",
         }
         for name, meter in (("glove", s.glove), ("mocap", s.mocap)):
             age = meter.age_s(now)

@@ -9,11 +9,14 @@ advanced by the monotonic clock, so the streams stay on one clock.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 
 from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, LINKTYPE_USER1, CaptureRecord, PcapngWriter
 from hrc.capture.ipv4 import UdpPacket, build_udp
+
+log = logging.getLogger("hrc.human")
 
 
 class SessionCapture:
@@ -22,6 +25,8 @@ class SessionCapture:
         self._w = PcapngWriter(path, (LINKTYPE_USER0, LINKTYPE_USER1, LINKTYPE_RAW))
         self._ident = 0
         self.records = 0
+        #: Why capturing stopped (disk full, device gone); "" while it works.
+        self.failed = ""
 
     def wall_ns(self, mono_ns: int) -> int:
         return self._epoch_ns + mono_ns
@@ -44,12 +49,31 @@ class SessionCapture:
             return  # an IPv6 peer: not representable as LINKTYPE_RAW IPv4
         self._write(CaptureRecord(self.wall_ns(mono_ns), LINKTYPE_RAW, packet))
 
+    def _fail(self, exc: OSError) -> None:
+        # A full disk must not take the daemon down: stop capturing, say so once.
+        if not self.failed:
+            self.failed = exc.strerror or str(exc)
+            log.error("capture stopped (%s); the daemon keeps running", self.failed)
+
     def _write(self, rec: CaptureRecord) -> None:
-        self._w.write(rec)
+        if self.failed:
+            return
+        try:
+            self._w.write(rec)
+        except OSError as exc:
+            self._fail(exc)
+            return
         self.records += 1
 
     def flush(self) -> None:
-        self._w.flush()
+        if not self.failed:
+            try:
+                self._w.flush()
+            except OSError as exc:
+                self._fail(exc)
 
     def close(self) -> None:
-        self._w.close()
+        try:
+            self._w.close()
+        except OSError as exc:
+            self._fail(exc)
