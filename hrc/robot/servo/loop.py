@@ -108,7 +108,9 @@ class ServoLoop:
         if self.arm.error_code != 0:
             # Never command an arm in error: only an explicit recover clears it.
             t = self.clock.now_ns()
-            return RunResult(0, 0, 0, 0, False, self.arm.error_code, 0, t, self._arm_message())
+            return RunResult(
+                0, 0, 0, 0, False, self.arm.error_code, 0, t, self._arm_message(), self._final_q()
+            )
         dt = self.period_ns / 1e9
         now_q = np.asarray(self.arm.joints(), dtype=np.float64)
         limiter = SafetyLimiter(self.limits, dt, now_q[:N_JOINTS], float(now_q[N_JOINTS]))
