@@ -53,6 +53,12 @@ LAYERS: dict[str, int] = {
     "hrc.plan": 3,
     "hrc.learn": 3,
     "hrc.ops": 3,
+    "hrc.taps": 2,
+    "hrc.taps.config": 1,
+    "hrc.taps.records": 1,
+    "hrc.dashboard": 3,
+    "hrc.dashboard.hub": 1,
+    "hrc.dashboard.config": 1,
     "hrc.cli": 4,
 }
 HUMAN_SIDE = (

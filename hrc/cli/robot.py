@@ -95,6 +95,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
             control_port=args.arm_port if args.arm_port is not None else base.control_port,
         )
         cfg = dataclasses.replace(cfg, arm=arm)
+    if args.dashboard:
+        from hrc.dashboard.config import enable_at  # noqa: PLC0415
+
+        cfg = dataclasses.replace(cfg, dashboard=enable_at(cfg.dashboard, args.dashboard))
     asyncio.run(RobotDaemon(cfg).run())
     return 0
 
@@ -137,6 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--arm", choices=("sim", "xarm"), help="override [arm] kind")
     r.add_argument("--arm-host", help="override [arm] host (the xArm, or hrc-robot sim-arm)")
     r.add_argument("--arm-port", type=int, help="override [arm] control_port")
+    r.add_argument(
+        "--dashboard", metavar="ADDR", help="serve the dashboard at HOST:PORT ([dashboard] bind)"
+    )
     r.set_defaults(func=_cmd_run)
     demo = sub.add_parser(
         "demo", help="the whole system emulated on this machine: stand, wave, stand, grab"

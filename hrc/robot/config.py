@@ -14,9 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from hrc.dashboard.config import DashboardConfig
 from hrc.errors import ConfigError
 from hrc.models import bundled
 from hrc.settings import load_toml
+from hrc.taps.config import TapsConfig
 from hrc.wire import DEFAULT_PORT
 
 
@@ -171,6 +173,9 @@ class RobotConfig:
     arm: ArmConfig = field(default_factory=SimArmConfig)
     servo: ServoConfig = field(default_factory=ServoConfig)
     explain: ExplainConfig = field(default_factory=ExplainConfig)
+    #: MCAP log, LSL outlets, zenoh bridge (docs/ecosystem.md).
+    taps: TapsConfig = field(default_factory=TapsConfig)
+    dashboard: DashboardConfig = field(default_factory=DashboardConfig)
 
 
 #: A model path ``bundled:intent.onnx`` names a file shipped with hrc (hrc/models).
@@ -215,7 +220,13 @@ def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
     if explain.log:
         log_path = (base / os.path.expanduser(explain.log)).resolve()
         explain = dataclasses.replace(explain, log=str(log_path))
+    taps = cfg.taps
+    if taps.mcap_path:  # written relative to the config file, like the explanation log
+        mcap = (base / os.path.expanduser(taps.mcap_path)).resolve()
+        taps = dataclasses.replace(taps, mcap_path=str(mcap))
     responses = ResponsesConfig(
         **{k: resolve(f"responses.{k}", v) for k, v in cfg.responses.paths().items()}
     )
-    return dataclasses.replace(cfg, intent=intent, responses=responses, explain=explain)
+    return dataclasses.replace(
+        cfg, intent=intent, responses=responses, explain=explain, taps=taps
+    )

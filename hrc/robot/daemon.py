@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from hrc.dashboard.robot_feed import RobotFeed
 from hrc.errors import TransportError
 from hrc.glove.message import NOMINAL_PERIOD_S
 from hrc.robot.arm.base import Arm
@@ -107,6 +108,15 @@ class RobotDaemon:
         self._recover_requested = False
         self._arm_fault = False
 
+        # Dashboard (docs/dashboard.md): rows from the frame path, served by run().
+        dc = config.dashboard
+        self.dashboard: RobotFeed | None = (
+            RobotFeed(self, history_s=dc.history_s, display_hz=dc.display_hz)
+            if dc.enabled
+            else None
+        )
+        self.dashboard_url = ""
+
     def _new_servo(self) -> ServoProcess:
         period_ns = int(self.config.servo.period_ms * 1e6)
         return ServoProcess(
@@ -142,6 +152,8 @@ class RobotDaemon:
             acc.frame.t_glove_ns / 1e9, probs, response_running=self._busy()
         )
         self.explainer.observe(probs, acc.frame.pressures, self.policy)
+        if self.dashboard is not None:
+            self.dashboard.on_frame(acc, probs)
         if decision is not None:
             self._explain(self.explainer.decision(decision, self.policy))
             self._trigger(decision)
@@ -175,6 +187,8 @@ class RobotDaemon:
         dt = self.config.servo.period_ms / 1e3
         traj = np.ascontiguousarray(traj_model.mean_trajectory(dt=dt))
         self.servo.send_trajectory(traj)
+        if self.dashboard is not None:
+            self.dashboard.on_trajectory(decision.gesture, traj, traj_model)
         self._explain(
             self.explainer.action(
                 decision.t_s,
@@ -188,7 +202,9 @@ class RobotDaemon:
         self.state.running = True
 
     def _explain(self, record: ExplanationRecord) -> None:
-        """To the JSON-lines log and every ``[explain] send_to`` listener."""
+        """To the JSON-lines log, every ``[explain] send_to`` listener, the dashboard."""
+        if self.dashboard is not None:
+            self.dashboard.on_explain(record)
         if self.explain_log is not None:
             self.explain_log.write(record)
         if self.explain_to and self._transport is not None:
@@ -259,6 +275,7 @@ class RobotDaemon:
                 f"cannot bind UDP {net.bind_host}:{net.bind_port}: {exc.strerror or exc}"
             ) from exc
         self._transport = transport
+        dash = await self._start_dashboard()
         await asyncio.to_thread(self.servo.start)
         removers = []
         if sys.platform != "win32":
@@ -286,9 +303,27 @@ class RobotDaemon:
                 loop.remove_signal_handler(sig)
             self._send(self.subscription.unsubscribe())
             transport.close()
+            if dash is not None:
+                await dash.stop()
             if self.explain_log is not None:
                 self.explain_log.close()
             await asyncio.to_thread(self.servo.close)
+
+    async def _start_dashboard(self) -> Any:
+        """The dashboard server (docs/dashboard.md), or None when ``[dashboard]`` is off."""
+        if self.dashboard is None:
+            return None
+        from hrc.dashboard.server import DashboardServer  # noqa: PLC0415 (aiohttp: only if on)
+
+        server = DashboardServer(self.dashboard, self.config.dashboard)
+        try:
+            self.dashboard_url = await server.start()
+        except TransportError:
+            if self._transport is not None:
+                self._transport.close()
+            raise
+        log.info("hrc-robot dashboard on %s", self.dashboard_url)
+        return server
 
     def _supervise(self) -> None:
         """Heartbeats both ways; a silent servo process is a fault until restarted,
