@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from hrc.cli.common import base_parser, print_json, run_main
+from hrc.taps.config import add_tap_arguments, apply_tap_arguments
 
 
 def _cmd_decode_glove(args: argparse.Namespace) -> int:
@@ -65,6 +67,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hrc.human.daemon import HumanDaemon  # noqa: PLC0415
 
     config = load_human_config(args.config)
+    config = dataclasses.replace(config, taps=apply_tap_arguments(config.taps, args))
     daemon = HumanDaemon(config, capture_path=args.capture)
     asyncio.run(daemon.run())
     return 0
@@ -154,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run the human-side daemon")
     r.add_argument("--config", required=True, help="daemon configuration (daemons/human.toml)")
     r.add_argument("--capture", help="record glove reads, mocap frames and datagrams (pcapng)")
+    add_tap_arguments(r)
     r.set_defaults(func=_cmd_run)
 
     cc = sub.add_parser("check-config", help="validate a configuration and print it")

@@ -15,10 +15,12 @@ from hrc.cli import (
     robot_gep,
     robot_plan,
     robot_reliability,
+    robot_taps,
     robot_train,
 )
 from hrc.cli.common import base_parser, print_json, run_main
 from hrc.errors import DecodeError
+from hrc.taps.config import add_tap_arguments, apply_tap_arguments
 
 
 def datagram_json(data: bytes) -> dict[str, Any]:
@@ -99,6 +101,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from hrc.dashboard.config import enable_at  # noqa: PLC0415
 
         cfg = dataclasses.replace(cfg, dashboard=enable_at(cfg.dashboard, args.dashboard))
+    cfg = dataclasses.replace(cfg, taps=apply_tap_arguments(cfg.taps, args))
     asyncio.run(RobotDaemon(cfg).run())
     return 0
 
@@ -144,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--dashboard", metavar="ADDR", help="serve the dashboard at HOST:PORT ([dashboard] bind)"
     )
+    add_tap_arguments(r)
     r.set_defaults(func=_cmd_run)
     demo = sub.add_parser(
         "demo", help="the whole system emulated on this machine: stand, wave, stand, grab"
@@ -184,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
         robot_plan,
         robot_train,
         robot_reliability,
+        robot_taps,
     ):
         topic.register(sub, bsub)
     return p

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from hrc.errors import ConfigError
+from hrc.taps.config import add_tap_arguments
 
 
 def _csv_list(text: str) -> list[str]:
@@ -216,11 +217,16 @@ def _cmd_record(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
         raise ConfigError("exists and is not empty: never overwritten", source=str(out))
+    from hrc.taps import TapContext, open_taps  # noqa: PLC0415
+    from hrc.taps.config import TapsConfig, apply_tap_arguments  # noqa: PLC0415
+
     if args.config:
         cfg = load_robot_config(args.config)
-        net, arm_cfg = cfg.network, cfg.arm
+        net, arm_cfg, taps_cfg = cfg.network, cfg.arm, cfg.taps
     else:
         net, arm_cfg = RobotNetworkConfig(human_port=args.human_port), SimArmConfig()
+        taps_cfg = TapsConfig()
+    taps_cfg = apply_tap_arguments(taps_cfg, args)
     arm: Any = None
     if isinstance(arm_cfg, SimArmConfig):
         if not args.script:
@@ -236,14 +242,19 @@ def _cmd_record(args: argparse.Namespace) -> int:
         source = arm
 
     async def main() -> None:
-        rec = DemoRecorder(net, source, args.gesture)
+        meta = {"demo": {"gesture": args.gesture, "out": str(out)}}
+        taps = open_taps(taps_cfg, TapContext(role="record", metadata=meta))
+        rec = DemoRecorder(net, source, args.gesture, taps=taps)
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, rec.stop)
         if not args.seconds and sys.stdin.isatty():
             loop.add_reader(sys.stdin.fileno(), rec.stop)
             print("recording: press Enter (or Ctrl-C) to stop", file=sys.stderr)
-        demo = await rec.run(args.seconds)
+        try:
+            demo = await rec.run(args.seconds)
+        finally:
+            await asyncio.to_thread(taps.close)
         path = write_demo(out, demo)
         c = rec.receiver.counters
         print(
@@ -310,6 +321,7 @@ def register(sub: Any, bench: Any) -> None:
     r.add_argument("--seconds", type=float, help="stop after this long (default: Enter)")
     r.add_argument("--script", help="sim arm: the response ProMP whose mean it follows")
     r.add_argument("--script-delay", type=float, default=1.0, help="sim arm: s before moving")
+    add_tap_arguments(r)
     r.set_defaults(func=_cmd_record)
 
     t = sub.add_parser("train-promp", help="fit a response ProMP on demonstrations' robot.csv")

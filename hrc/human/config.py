@@ -41,6 +41,7 @@ from hrc.mocap.config import (
 )
 from hrc.mocap.table import TableFrame
 from hrc.settings import KeySpec, dumps_toml, iter_keys, kind_of, load_toml, to_mapping, toml_value
+from hrc.taps.config import TapsConfig
 from hrc.wire import DEFAULT_PORT
 
 MAX_LEASE_S: Final[float] = 60.0
@@ -148,6 +149,7 @@ class HumanConfig:
     mocap_stale_ms: float = 100.0
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     status: StatusConfig = field(default_factory=StatusConfig)
+    taps: TapsConfig = field(default_factory=TapsConfig)
 
     def __post_init__(self) -> None:
         if not 0 < self.mocap_stale_ms <= 10_000:
@@ -480,6 +482,7 @@ _SECTION_INTRO: Final[dict[str, str]] = {
     ),
     "capture": "Recording the session as one pcapng file (docs/captures.md).",
     "status": "The status summary.",
+    "taps": "Also publish to the lab's tools: MCAP log, LSL outlets, zenoh (docs/ecosystem.md).",
 }
 
 

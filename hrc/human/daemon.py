@@ -39,6 +39,7 @@ from hrc.human.subscriptions import SubscriberTable
 from hrc.mocap.record import encode_mocap_record
 from hrc.mocap.sample import MocapSample
 from hrc.mocap.source import MocapSource
+from hrc.taps import TapContext, config_metadata, open_taps
 from hrc.wire import Hello, Status
 
 log = logging.getLogger("hrc.human")
@@ -120,6 +121,15 @@ class HumanDaemon:
         self.ready = asyncio.Event()
         #: Set once any robot holds a lease (an as-fast-as-possible replay waits for it).
         self.subscribed = asyncio.Event()
+        # [taps] (docs/ecosystem.md): every FRAME also to MCAP / LSL / zenoh, off the loop.
+        self.taps = open_taps(
+            config.taps,
+            TapContext(
+                role="human",
+                mocap_rate_hz=float(getattr(config.mocap, "rate_hz", 0.0)),
+                metadata=config_metadata(config, session={"id": f"{self.session_id:08x}"}),
+            ),
+        )
 
     # -- CONTROL ---------------------------------------------------------------
 
@@ -159,6 +169,7 @@ class HumanDaemon:
         if self._mocap is not None:
             out.update({f"mocap_{k}": v for k, v in self._mocap.counters.items()})
         out.update({f"control_{k}": v for k, v in self.table.counters.items()})
+        out.update(self.taps.counters())
         return out
 
     def _status(self) -> Status:
@@ -202,6 +213,7 @@ class HumanDaemon:
         now = self.clock()
         targets = self.table.targets(now)
         _, data = self.builder.build(frame, t_glove, self._latest_mocap, now)
+        self.taps.frame(now, data)
         for peer in targets:
             self._sendto(data, peer)
         if targets:
@@ -408,3 +420,4 @@ class HumanDaemon:
             self._transport = None
         if self.capture is not None:
             self.capture.close()
+        await asyncio.to_thread(self.taps.close)

@@ -37,6 +37,7 @@ from hrc.robot.promp import ProMP, load
 from hrc.robot.receiver import AcceptedFrame, FrameReceiver
 from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
 from hrc.robot.subscription import SubscriptionClient
+from hrc.taps import CommandEvent, DecisionEvent, TapContext, config_metadata, open_taps
 from hrc.wire import ControlDatagram
 
 log = logging.getLogger("hrc.robot")
@@ -116,6 +117,18 @@ class RobotDaemon:
             else None
         )
         self.dashboard_url = ""
+        # [taps] (docs/ecosystem.md): MCAP / LSL / zenoh, each behind its own writer thread.
+        self.taps = open_taps(
+            config.taps,
+            TapContext(
+                role="robot",
+                classes=tuple(spec.classes),
+                command_rate_hz=1e3 / config.servo.period_ms,
+                metadata=config_metadata(config, model={"path": config.intent.model}),
+            ),
+        )
+        self._tap_pending: list[tuple[str, Any]] = []  # (gesture, rows) awaiting a result
+        self._tap_stats: object = None
 
     def _new_servo(self) -> ServoProcess:
         period_ns = int(self.config.servo.period_ms * 1e6)
@@ -137,6 +150,7 @@ class RobotDaemon:
         if isinstance(got, ControlDatagram):
             self.subscription.handle(got, recv_ns)
             return
+        self.taps.frame(recv_ns, data)
         self._on_frame(got)
 
     def _on_frame(self, acc: AcceptedFrame) -> None:
@@ -154,6 +168,8 @@ class RobotDaemon:
         self.explainer.observe(probs, acc.frame.pressures, self.policy)
         if self.dashboard is not None:
             self.dashboard.on_frame(acc, probs)
+        if self.taps:
+            self._tap_frame(acc, probs, decision)
         if decision is not None:
             self._explain(self.explainer.decision(decision, self.policy))
             self._trigger(decision)
@@ -187,6 +203,8 @@ class RobotDaemon:
         dt = self.config.servo.period_ms / 1e3
         traj = np.ascontiguousarray(traj_model.mean_trajectory(dt=dt))
         self.servo.send_trajectory(traj)
+        if self.taps:
+            self._tap_pending.append((decision.gesture, traj))
         if self.dashboard is not None:
             self.dashboard.on_trajectory(decision.gesture, traj, traj_model)
         self._explain(
@@ -201,8 +219,41 @@ class RobotDaemon:
         self.state.responses.append((decision.gesture, time.monotonic_ns()))
         self.state.running = True
 
+    def _tap_frame(self, acc: AcceptedFrame, probs: Any, decision: Decision | None) -> None:
+        self.taps.intent(acc.recv_ns, probs)
+        if decision is not None:
+            p = tuple(float(x) for x in decision.probs)
+            ev = DecisionEvent(decision.t_s, decision.gesture, decision.reason, p)
+            self.taps.decision(acc.recv_ns, ev)
+
+    def _tap_servo(self) -> None:
+        """New servo statistics and finished runs to the taps (what the servo process
+        already reports: no extra IPC)."""
+        now = time.monotonic_ns()
+        if self.servo.last_stats is not self._tap_stats:
+            self._tap_stats = self.servo.last_stats
+            self.taps.servo_stats(now, self.servo.last_stats)
+        for result in self.servo.results[self._results_seen :]:
+            if not self._tap_pending:
+                break
+            gesture, rows = self._tap_pending.pop(0)
+            ev = CommandEvent(
+                gesture,
+                rows,
+                period_ns=int(self.config.servo.period_ms * 1e6),
+                rows_sent=result.rows_sent,
+                approach_ticks=result.approach_ticks,
+                t0_ns=result.t0_ns,
+                skipped_ticks=result.skipped_ticks,
+                stopped=result.stopped,
+                arm_error=result.arm_error,
+                duration_ns=result.duration_ns,
+            )
+            self.taps.command(now, ev)
+
     def _explain(self, record: ExplanationRecord) -> None:
         """To the JSON-lines log, every ``[explain] send_to`` listener, the dashboard."""
+        self.taps.explanation(time.monotonic_ns(), record)
         if self.dashboard is not None:
             self.dashboard.on_explain(record)
         if self.explain_log is not None:
@@ -308,6 +359,7 @@ class RobotDaemon:
             if self.explain_log is not None:
                 self.explain_log.close()
             await asyncio.to_thread(self.servo.close)
+            await asyncio.to_thread(self.taps.close)
 
     async def _start_dashboard(self) -> Any:
         """The dashboard server (docs/dashboard.md), or None when ``[dashboard]`` is off."""
@@ -345,6 +397,8 @@ class RobotDaemon:
             self.state.running = False
             log.error("%s: refusing triggers until restarted (SIGHUP)", lost)
             return
+        if self.taps:
+            self._tap_servo()
         for result in self.servo.results[self._results_seen :]:
             self.state.running = False
             last = self.state.decisions[-1] if self.state.decisions else None

@@ -28,6 +28,7 @@ from hrc.robot.config import RobotNetworkConfig
 from hrc.robot.receiver import FrameReceiver
 from hrc.robot.servo.clock import sleep_until
 from hrc.robot.subscription import SubscriptionClient
+from hrc.taps import TapSet
 from hrc.wire import ControlDatagram
 
 log = logging.getLogger("hrc.robot.record")
@@ -82,6 +83,8 @@ class JointSampler:
     t_ns: list[int] = field(default_factory=list)
     q: list[FloatArray] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    #: Called with (t_ns, q) after each sample (the taps: O(1), never blocks).
+    on_sample: Callable[[int, FloatArray], None] | None = None
     _stop: threading.Event = field(default_factory=threading.Event)
     _thread: threading.Thread | None = None
 
@@ -103,6 +106,8 @@ class JointSampler:
                 break
             self.t_ns.append(time.monotonic_ns())
             self.q.append(q)
+            if self.on_sample is not None:
+                self.on_sample(self.t_ns[-1], q)
             k = max(k + 1, (time.monotonic_ns() - t0) // period + 1)
 
     def stop(self) -> None:
@@ -129,12 +134,17 @@ class DemoRecorder:
         gesture: str,
         *,
         period_ns: int = 4_000_000,
+        taps: TapSet | None = None,
     ) -> None:
         self.net = net
+        #: --mcap / --lsl / --zenoh (docs/ecosystem.md): each FRAME as received.
+        self.taps = taps or TapSet()
         self.human = (net.human_host, net.human_port)
         self.receiver = FrameReceiver(self.human, stale_ns=int(net.stale_ms * 1e6))
         self.subscription = SubscriptionClient(lease_ms=net.lease_ms)
         self.sampler = JointSampler(source, period_ns)
+        if self.taps:
+            self.sampler.on_sample = self._tap_joints
         self.gesture = gesture
         self.rows: list[list[float]] = []
         self.t_ns: list[int] = []
@@ -148,8 +158,12 @@ class DemoRecorder:
         if isinstance(got, ControlDatagram):
             self.subscription.handle(got, recv_ns)
             return
+        self.taps.frame(recv_ns, data)
         self.rows.append(frame_row(got.frame))
         self.t_ns.append(got.recv_ns)
+
+    def _tap_joints(self, t_ns: int, q: FloatArray) -> None:
+        self.taps.joints(t_ns, q.tolist())
 
     def stop(self) -> None:
         self.stopping.set()

@@ -1,0 +1,118 @@
+"""A session capture into an MCAP log (``hrc-robot capture-to-mcap``).
+
+Every record of a pcap/pcapng session capture (docs/captures.md) becomes a
+message on the channels the daemons' MCAP tap writes: glove reads (link type
+147) go through a fresh ``GloveFramer`` exactly as live and each verified frame
+is a ``/hrc/glove`` message; mocap records (148) are ``/hrc/mocap``; IPv4/UDP
+datagrams (101) are decoded: FRAMEs on ``/hrc/frame``, CONTROL on
+``/hrc/control``, and an explanation CONTROL also on ``/hrc/explanation`` (and
+``/hrc/decision`` for its decision events). Times are the capture's (Unix ns).
+What cannot be decoded is counted per reason, never fatal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections import Counter
+from typing import Any
+
+from hrc import __version__
+from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, LINKTYPE_USER1, open_capture
+from hrc.capture.ipv4 import parse_udp
+from hrc.errors import DecodeError
+from hrc.fingers import FINGERS
+from hrc.glove.framer import GloveFramer
+from hrc.mocap.record import decode_mocap_record
+from hrc.mocap.sample import MocapSample
+from hrc.taps.base import TapContext
+from hrc.taps.mcap import McapLog
+from hrc.taps.records import AXES, clean, decision_message, finite, frame_message
+from hrc.wire import ControlDatagram, Explanation, FrameDatagram, MarkerState, decode_datagram
+
+
+def mocap_message(s: MocapSample) -> dict[str, Any]:
+    return {
+        "t_ns": s.t_ns,
+        "frame": s.frame,
+        "fingertip": {
+            f: {a: finite(s.positions[3 * i + k]) for k, a in enumerate(AXES)}
+            for i, f in enumerate(FINGERS)
+        },
+        "marker": {
+            f: MarkerState(st).name.lower() for f, st in zip(FINGERS, s.states, strict=True)
+        },
+    }
+
+
+def _control_message(src: str, dst: str, d: ControlDatagram) -> dict[str, Any]:
+    msg = d.message
+    return {
+        "src": src,
+        "dst": dst,
+        "session_id": d.session_id,
+        "seq": d.seq,
+        "type": msg.TYPE,
+        **{f.name: clean(getattr(msg, f.name)) for f in dataclasses.fields(msg)},
+    }
+
+
+def capture_to_mcap(capture: str | os.PathLike[str], out: str | os.PathLike[str]) -> Counter[str]:
+    """Write ``capture`` as an MCAP log at ``out``; the counts per topic and per defect."""
+    counts: Counter[str] = Counter()
+    ctx = TapContext(
+        role="capture",
+        name="capture",
+        metadata={"source": {"capture": os.fspath(capture), "converter": f"hrc {__version__}"}},
+    )
+    framer = GloveFramer()
+    with open_capture(capture) as reader:
+        log = McapLog(out, ctx, offset_ns=0)
+        try:
+            for rec in reader:
+                counts["records"] += 1
+                if rec.linktype == LINKTYPE_USER0:
+                    for g in framer.feed(rec.data, rec.t_ns / 1e9):
+                        msg = {
+                            "pressure": dict(zip(FINGERS, g.pressures, strict=True)),
+                            "missed": g.missed,
+                            "resync": g.resync,
+                        }
+                        log.write("/hrc/glove", rec.t_ns, msg)
+                elif rec.linktype == LINKTYPE_USER1:
+                    try:
+                        sample = decode_mocap_record(rec.data)
+                    except DecodeError as exc:
+                        counts[f"bad_mocap_{exc.reason}"] += 1
+                        continue
+                    log.write("/hrc/mocap", rec.t_ns, mocap_message(sample))
+                elif rec.linktype == LINKTYPE_RAW:
+                    _datagram(log, rec.t_ns, rec.data, counts)
+                else:
+                    counts["other_linktype"] += 1
+        finally:
+            log.close()
+    counts.update(log.counts)
+    counts.update({f"glove_{k}": v for k, v in framer.counters.as_dict().items() if v})
+    return counts
+
+
+def _datagram(log: McapLog, t_ns: int, packet: bytes, counts: Counter[str]) -> None:
+    try:
+        pkt = parse_udp(packet)
+        d = decode_datagram(pkt.payload)
+    except DecodeError as exc:
+        counts[f"invalid_{exc.reason}"] += 1
+        return
+    if isinstance(d, FrameDatagram):
+        log.write("/hrc/frame", t_ns, frame_message(d))
+        return
+    src, dst = f"{pkt.src}:{pkt.sport}", f"{pkt.dst}:{pkt.dport}"
+    log.write("/hrc/control", t_ns, _control_message(src, dst, d))
+    msg = d.message
+    if isinstance(msg, Explanation):
+        record = {f.name: clean(getattr(msg, f.name)) for f in dataclasses.fields(msg)}
+        log.write("/hrc/explanation", t_ns, record)
+        if msg.event == "decision":
+            dec = decision_message(msg.t_s, msg.gesture, msg.reason, [msg.gesture], [msg.prob])
+            log.write("/hrc/decision", t_ns, dec)
