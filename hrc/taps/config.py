@@ -88,8 +88,12 @@ class TapsConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.lsl_latency_ms) and 0.0 <= self.lsl_latency_ms <= 10_000.0):
             raise ValueError(f"lsl_latency_ms must be in [0, 10000], got {self.lsl_latency_ms}")
-        for ep in (*self.zenoh_connect, *self.zenoh_listen):
-            check_endpoint(ep)
+        for key in ("zenoh_connect", "zenoh_listen"):
+            for ep in getattr(self, key):
+                try:
+                    check_endpoint(ep)
+                except ValueError as exc:
+                    raise ValueError(f"{key}: {exc}") from None
         if self.zenoh_mode not in ("peer", "client"):
             raise ValueError(f"zenoh_mode must be peer or client, got {self.zenoh_mode!r}")
         if self.zenoh_mode == "client" and not self.zenoh_connect:
