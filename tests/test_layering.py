@@ -59,6 +59,7 @@ LAYERS: dict[str, int] = {
     "hrc.dashboard": 3,
     "hrc.dashboard.hub": 1,
     "hrc.dashboard.config": 1,
+    "hrc.human.sensor_record": 1,
     "hrc.cli": 4,
 }
 HUMAN_SIDE = (

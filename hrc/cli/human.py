@@ -68,6 +68,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     config = load_human_config(args.config)
     config = dataclasses.replace(config, taps=apply_tap_arguments(config.taps, args))
+    if args.dashboard:
+        from hrc.dashboard.config import enable_at  # noqa: PLC0415
+
+        config = dataclasses.replace(config, dashboard=enable_at(config.dashboard, args.dashboard))
     daemon = HumanDaemon(config, capture_path=args.capture)
     asyncio.run(daemon.run())
     return 0
@@ -157,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run the human-side daemon")
     r.add_argument("--config", required=True, help="daemon configuration (daemons/human.toml)")
     r.add_argument("--capture", help="record glove reads, mocap frames and datagrams (pcapng)")
+    r.add_argument(
+        "--dashboard", metavar="ADDR", help="serve the dashboard at HOST:PORT ([dashboard] bind)"
+    )
     add_tap_arguments(r)
     r.set_defaults(func=_cmd_run)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Final
 
 from hrc.errors import ConfigError
@@ -35,14 +35,23 @@ def parse_bind(text: str) -> tuple[str, int]:
 class DashboardConfig:
     """The live dashboard (docs/dashboard.md); off unless enabled."""
 
-    enabled: bool = False
-    bind: str = "127.0.0.1:8080"
-    #: Pushes to the browser per second (the display rate, not the data rate).
-    display_hz: float = 10.0
-    #: Most points per stream and second sent to the browser (decimated above it).
-    points_hz: float = 50.0
-    #: History kept per stream, for the graphs and the CSV export.
-    history_s: float = 600.0
+    enabled: bool = field(default=False, metadata={"doc": "serve the dashboard"})
+    bind: str = field(
+        default="127.0.0.1:8080",
+        metadata={"doc": "HTTP address `HOST:PORT` (`[::1]:8080`; port 0: any free port)"},
+    )
+    display_hz: float = field(
+        default=10.0,
+        metadata={"doc": "pushes to the browser per second (the display rate), in [0.5, 60]"},
+    )
+    points_hz: float = field(
+        default=50.0,
+        metadata={"doc": "most points per stream and second sent to a browser (decimated above)"},
+    )
+    history_s: float = field(
+        default=600.0,
+        metadata={"doc": "history kept per stream for the graphs and CSV export, in [10, 3600]"},
+    )
 
     def __post_init__(self) -> None:
         parse_bind(self.bind)

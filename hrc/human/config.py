@@ -27,9 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final, Literal
 
+from hrc.dashboard.config import DashboardConfig
 from hrc.errors import ConfigError
 from hrc.glove.config import BleLinkConfig, GloveSourceConfig, ReplayConfig, SerialLinkConfig
 from hrc.glove.message import NOMINAL_PERIOD_S
+from hrc.human.sensors import BleSensorConfig
 from hrc.human.subscriptions import parse_allowlist
 from hrc.mocap.config import (
     MocapConfig,
@@ -150,8 +152,13 @@ class HumanConfig:
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     status: StatusConfig = field(default_factory=StatusConfig)
     taps: TapsConfig = field(default_factory=TapsConfig)
+    dashboard: DashboardConfig = field(default_factory=DashboardConfig)
+    sensors: tuple[BleSensorConfig, ...] = ()
 
     def __post_init__(self) -> None:
+        ids = [s.id for s in self.sensors]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"sensors: each [[sensors]] needs its own id, got {ids}")
         if not 0 < self.mocap_stale_ms <= 10_000:
             raise ValueError(
                 f"mocap_stale_ms must be in (0, 10000] milliseconds, got {self.mocap_stale_ms}"
@@ -468,6 +475,14 @@ _DOCS: Final[dict[tuple[type[Any], str], tuple[str, str]]] = {
         'record the session (glove, mocap, datagrams) to this pcapng; `""`: no capture',
     ),
     (StatusConfig, "interval_s"): ("", "how often the status summary is refreshed"),
+    (HumanConfig, "sensors"): (
+        "",
+        (
+            "`[[sensors]]` tables: generic BLE sensors streamed as extra channels (keys: `id`,"
+            " `address` or `name`, `service`, `characteristic`, `format`, `values`, `units`,"
+            " `rate_hz`, `scan_timeout_s`, `backoff_*_s`; docs/dashboard.md)"
+        ),
+    ),
 }
 
 _SECTION_INTRO: Final[dict[str, str]] = {
@@ -482,6 +497,7 @@ _SECTION_INTRO: Final[dict[str, str]] = {
     ),
     "capture": "Recording the session as one pcapng file (docs/captures.md).",
     "status": "The status summary.",
+    "dashboard": "The live dashboard in a browser (docs/dashboard.md); off unless enabled.",
     "taps": "Also publish to the lab's tools: MCAP log, LSL outlets, zenoh (docs/ecosystem.md).",
 }
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hrc import __version__
+from hrc.dashboard.human_feed import HumanFeed
 from hrc.errors import ConfigError, TransportError
 from hrc.fingers import FINGERS
 from hrc.glove.config import SerialLinkConfig
@@ -34,6 +35,8 @@ from hrc.human.config import HumanConfig, SimGloveConfig
 from hrc.human.frame_builder import FrameBuilder
 from hrc.human.latency import LatencyWindow
 from hrc.human.rate import RateMeter
+from hrc.human.sensor_record import SensorSample, encode_sensor_record
+from hrc.human.sensors import SensorSet
 from hrc.human.session_capture import SessionCapture
 from hrc.human.subscriptions import SubscriberTable
 from hrc.mocap.record import encode_mocap_record
@@ -121,6 +124,15 @@ class HumanDaemon:
         self.ready = asyncio.Event()
         #: Set once any robot holds a lease (an as-fast-as-possible replay waits for it).
         self.subscribed = asyncio.Event()
+        # Extra BLE sensors and the dashboard (docs/dashboard.md).
+        self.sensors = SensorSet(config.sensors, self.on_sensor)
+        dc = config.dashboard
+        self.dashboard: HumanFeed | None = (
+            HumanFeed(self, config.sensors, history_s=dc.history_s, display_hz=dc.display_hz)
+            if dc.enabled
+            else None
+        )
+        self.dashboard_url = ""
         # [taps] (docs/ecosystem.md): every FRAME also to MCAP / LSL / zenoh, off the loop.
         self.taps = open_taps(
             config.taps,
@@ -169,6 +181,7 @@ class HumanDaemon:
         if self._mocap is not None:
             out.update({f"mocap_{k}": v for k, v in self._mocap.counters.items()})
         out.update({f"control_{k}": v for k, v in self.table.counters.items()})
+        out.update({f"sensor_{k}": v for k, v in self.sensors.counters().items()})
         out.update(self.taps.counters())
         return out
 
@@ -205,11 +218,22 @@ class HumanDaemon:
         self.stats.mocap.tick(sample.t_ns)
         if self.capture is not None:
             self.capture.mocap(sample.t_ns, encode_mocap_record(sample))
+        if self.dashboard is not None:
+            self.dashboard.on_mocap(sample)
+
+    def on_sensor(self, sensor_id: str, t_ns: int, values: tuple[float, ...]) -> None:
+        """A sample of a ``[[sensors]]`` channel: to the capture (149) and the dashboard."""
+        if self.capture is not None:
+            self.capture.sensor(t_ns, encode_sensor_record(SensorSample(sensor_id, t_ns, values)))
+        if self.dashboard is not None:
+            self.dashboard.on_sensor(sensor_id, t_ns, values)
 
     def on_glove_frame(self, frame: GloveFrame) -> None:
         """A verified glove frame: one FRAME to every live subscriber, now."""
         t_glove = int(frame.time * 1e9) if frame.time is not None else self.clock()
         self.stats.glove.tick(t_glove)
+        if self.dashboard is not None:
+            self.dashboard.on_glove(frame, t_glove)
         now = self.clock()
         targets = self.table.targets(now)
         _, data = self.builder.build(frame, t_glove, self._latest_mocap, now)
@@ -274,10 +298,12 @@ class HumanDaemon:
         self._local = transport.get_extra_info("sockname")[:2]
         tasks: list[asyncio.Task[None]] = []
         supervisor: asyncio.Task[None] | None = None
+        dash: Any = None
         removers = self._install_signals(loop)
         try:
             await self._start_sources(tasks)
             supervisor = asyncio.create_task(self._supervise(), name="supervise")
+            dash = await self._start_extras()
             self.ready.set()
             log.info(
                 "hrc-human session %08x on %s:%d: glove %s, mocap %s",
@@ -303,7 +329,22 @@ class HumanDaemon:
                 r()
             if supervisor is not None:
                 supervisor.cancel()
+            await self.sensors.stop()
+            if dash is not None:
+                await dash.stop()
             await self._shutdown(tasks)
+
+    async def _start_extras(self) -> Any:
+        """Start the ``[[sensors]]`` and the dashboard server (None when it is off)."""
+        self.sensors.start()
+        if self.dashboard is None:
+            return None
+        from hrc.dashboard.server import DashboardServer  # noqa: PLC0415 (aiohttp: only if on)
+
+        server = DashboardServer(self.dashboard, self.config.dashboard)
+        self.dashboard_url = await server.start()
+        log.info("hrc-human dashboard on %s", self.dashboard_url)
+        return server
 
     async def _start_sources(self, tasks: list[asyncio.Task[None]]) -> None:
         cfg = self.config

@@ -15,12 +15,14 @@ import time
 
 from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, LINKTYPE_USER1, CaptureRecord, PcapngWriter
 from hrc.capture.ipv4 import UdpPacket, build_udp
+from hrc.capture.linktype import LINKTYPE_USER2
 
 log = logging.getLogger("hrc.human")
 
 
 class SessionCapture:
     def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = os.fspath(path)
         self._epoch_ns = time.time_ns() - time.monotonic_ns()
         self._w = PcapngWriter(path, (LINKTYPE_USER0, LINKTYPE_USER1, LINKTYPE_RAW))
         self._ident = 0
@@ -36,6 +38,11 @@ class SessionCapture:
 
     def mocap(self, mono_ns: int, body: bytes) -> None:
         self._write(CaptureRecord(self.wall_ns(mono_ns), LINKTYPE_USER1, body))
+
+    def sensor(self, mono_ns: int, body: bytes) -> None:
+        """An extra sensor's sample (link type 149, hrc.human.sensor_record); its
+        interface is added on first use, so captures without sensors stay as before."""
+        self._write(CaptureRecord(self.wall_ns(mono_ns), LINKTYPE_USER2, body))
 
     def datagram(
         self, mono_ns: int, src: tuple[str, int], dst: tuple[str, int], payload: bytes
