@@ -279,3 +279,41 @@ def test_an_empty_or_tiny_capture_gives_a_valid_log(tmp_path: Path, n: int) -> N
     counts = capture_to_mcap(cap, tmp_path / "e.mcap")
     (_summary, _), msgs = read_mcap(tmp_path / "e.mcap")
     assert msgs == [] and counts["records"] == n
+
+
+# -- the human daemon -------------------------------------------------------------------------
+
+
+def test_human_daemon_logs_every_frame_it_builds(tmp_path: Path) -> None:
+    from hrc.human.config import load_human_config  # noqa: PLC0415
+    from hrc.human.daemon import HumanDaemon  # noqa: PLC0415
+
+    cfg_path = tmp_path / "human.toml"
+    cfg_path.write_text(
+        f'[network]\nbind_host = "127.0.0.1"\nbind_port = {free_port()}\n'
+        '[glove]\nkind = "sim"\nseed = 2\n[mocap]\nkind = "sim"\nseed = 2\n'
+        '[taps]\nmcap_path = "human.mcap"\n',
+        encoding="utf-8",
+    )
+
+    async def scenario() -> HumanDaemon:
+        d = HumanDaemon(load_human_config(cfg_path))
+        task = asyncio.create_task(d.run())
+        await asyncio.wait_for(d.ready.wait(), 30)
+        for _ in range(100):  # until the emulated glove has streamed a while
+            if d.builder.counters["frames"] >= 40:
+                break
+            await asyncio.sleep(0.05)
+        d.stop()
+        await asyncio.wait_for(task, 30)
+        return d
+
+    d = asyncio.run(asyncio.wait_for(scenario(), 60))
+    (summary, meta), msgs = read_mcap(tmp_path / "human.mcap")
+    frames = [b for t, _, b in sorted(msgs, key=lambda m: m[1]) if t == "/hrc/frame"]
+    assert len(frames) == d.builder.counters["frames"] >= 40
+    assert [f["seq"] for f in frames] == list(range(1, len(frames) + 1))
+    assert {f["session_id"] for f in frames} == {d.session_id}
+    assert meta["hrc"]["role"] == "human" and meta["session"]["id"] == f"{d.session_id:08x}"
+    check_schemas(summary, msgs)
+    assert d.status_counters()["tap_mcap_dropped"] == 0

@@ -96,7 +96,9 @@ def test_two_subscribers_get_frames_decisions_and_explanations() -> None:
     }
     expl = json.loads(next(p for k, p in got_all if k == "hrc/arm1/explanation"))
     assert expl["event"] == "decision" and expl["gesture"] == "wave"
-    assert taps.counters() == {} and frame_key("hrc", 0xAB) == "hrc/000000ab/frame"
+    c = taps.counters()
+    assert c["tap_zenoh_written"] == len(datas) + 2 and c["tap_zenoh_dropped"] == 0
+    assert frame_key("hrc", 0xAB) == "hrc/000000ab/frame"
 
 
 def test_frames_can_stay_off_and_invalid_frames_are_counted() -> None:

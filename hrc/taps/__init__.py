@@ -104,9 +104,9 @@ class TapSet:
         return out
 
     def close(self) -> None:
+        """Close every tap (each writes what it has queued); the counters stay."""
         for t in self.taps:
             t.close()
-        self.taps = []
 
 
 def open_taps(cfg: TapsConfig, ctx: TapContext) -> TapSet:
