@@ -127,7 +127,8 @@ class RobotDaemon:
                 metadata=config_metadata(config, model={"path": config.intent.model}),
             ),
         )
-        self._tap_pending: list[tuple[str, Any]] = []  # (gesture, rows) awaiting a result
+        #: (servo process, gesture, rows) awaiting that process's result.
+        self._tap_pending: list[tuple[ServoProcess, str, Any]] = []
         self._tap_stats: object = None
 
     def _new_servo(self) -> ServoProcess:
@@ -204,7 +205,7 @@ class RobotDaemon:
         traj = np.ascontiguousarray(traj_model.mean_trajectory(dt=dt))
         self.servo.send_trajectory(traj)
         if self.taps:
-            self._tap_pending.append((decision.gesture, traj))
+            self._tap_pending.append((self.servo, decision.gesture, traj))
         if self.dashboard is not None:
             self.dashboard.on_trajectory(decision.gesture, traj, traj_model)
         self._explain(
@@ -233,10 +234,12 @@ class RobotDaemon:
         if self.servo.last_stats is not self._tap_stats:
             self._tap_stats = self.servo.last_stats
             self.taps.servo_stats(now, self.servo.last_stats)
+        # A restarted servo process never reports its predecessor's runs.
+        self._tap_pending = [p for p in self._tap_pending if p[0] is self.servo]
         for result in self.servo.results[self._results_seen :]:
             if not self._tap_pending:
                 break
-            gesture, rows = self._tap_pending.pop(0)
+            _, gesture, rows = self._tap_pending.pop(0)
             ev = CommandEvent(
                 gesture,
                 rows,
