@@ -81,7 +81,7 @@ def test_outside_systemd_everything_is_a_no_op() -> None:
     assert not n.ready("x")
     assert not n.watchdog()
     n.tick(healthy=True, status=lambda: "x")
-    assert n.counters == {"sent": 0, "send_errors": 0, "watchdog": 0}
+    assert n.counters == {"sent": 0, "send_errors": 0, "dropped": 0, "watchdog": 0}
     assert not notify({"READY": "1"}, {})
 
 
@@ -174,3 +174,12 @@ def test_every_field_parses_back(fields: dict[str, str]) -> None:
     for key, value in fields.items():
         if key != "STATUS":
             assert got[key] == " ".join(value.splitlines())
+
+
+def test_a_full_queue_drops_instead_of_blocking(path_socket: tuple[socket.socket, str]) -> None:
+    _sock, path = path_socket  # never read: the kernel queue fills up
+    n = Notifier(path, 1.0)
+    for _ in range(2000):
+        n.watchdog()
+    assert n.counters["dropped"] > 0
+    assert n.counters["sent"] + n.counters["dropped"] == 2000

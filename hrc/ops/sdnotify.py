@@ -90,12 +90,14 @@ class Notifier:
         address: str | None,
         watchdog_s: float | None = None,
         *,
+        status_every_s: float = STATUS_EVERY_S,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.address = address
         self.watchdog_s = watchdog_s
+        self.status_every_s = status_every_s
         self.clock = clock
-        self.counters: dict[str, int] = {"sent": 0, "send_errors": 0, "watchdog": 0}
+        self.counters: dict[str, int] = {"sent": 0, "send_errors": 0, "dropped": 0, "watchdog": 0}
         self._sock: socket.socket | None = None
         self._warned = False
         self._next_ping = 0.0
@@ -123,8 +125,8 @@ class Notifier:
     def ping_period_s(self) -> float:
         """How often the supervised loop should call ``tick``."""
         if self.watchdog_s is None:
-            return STATUS_EVERY_S
-        return min(STATUS_EVERY_S, self.watchdog_s / PINGS_PER_TIMEOUT)
+            return self.status_every_s
+        return min(self.status_every_s, self.watchdog_s / PINGS_PER_TIMEOUT)
 
     def send(self, fields: Mapping[str, str]) -> bool:
         """One datagram; True when it was sent."""
@@ -133,7 +135,12 @@ class Notifier:
         try:
             if self._sock is None:
                 self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+                # Never block the supervised loop on a busy manager: a full queue drops.
+                self._sock.setblocking(False)
             self._sock.sendto(format_message(fields), self.address)
+        except BlockingIOError:
+            self.counters["dropped"] += 1
+            return False
         except OSError as exc:
             self.counters["send_errors"] += 1
             if not self._warned:  # once: a vanished socket would otherwise log every tick
@@ -167,7 +174,7 @@ class Notifier:
         """Call from the loop being supervised, as often as it likes.
 
         Feeds the watchdog every ``ping_period_s`` while ``healthy``; refreshes
-        STATUS every ``STATUS_EVERY_S`` when it changed. An unhealthy loop
+        STATUS every ``status_every_s`` when it changed. An unhealthy loop
         simply stops feeding: systemd's ``WatchdogSec=`` then fires.
         """
         if self.address is None:
@@ -182,7 +189,7 @@ class Notifier:
             if text != self._last_status:
                 fields["STATUS"] = text
                 self._last_status = text
-            self._next_status = now + STATUS_EVERY_S
+            self._next_status = now + self.status_every_s
         if fields and self.send(fields) and "WATCHDOG" in fields:
             self.counters["watchdog"] += 1
 

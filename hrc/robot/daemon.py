@@ -25,6 +25,9 @@ import numpy as np
 from hrc.dashboard.robot_feed import RobotFeed
 from hrc.errors import TransportError
 from hrc.glove.message import NOMINAL_PERIOD_S
+from hrc.ops.liveness import ServoLiveness
+from hrc.ops.sdnotify import Notifier
+from hrc.ops.status_server import StatusServer
 from hrc.robot.arm.base import Arm
 from hrc.robot.arm.factory import arm_factory as factory_for
 from hrc.robot.config import RobotConfig
@@ -108,6 +111,10 @@ class RobotDaemon:
         self._recoveries_seen = 0
         self._recover_requested = False
         self._arm_fault = False
+        # Operations (docs/operations.md): systemd notification and `hrc-robot status`.
+        self.notifier = Notifier.from_env()
+        self.status_server = StatusServer(allow=(net.human_host,))
+        self.liveness = ServoLiveness()
 
         # Dashboard (docs/dashboard.md): rows from the frame path, served by run().
         dc = config.dashboard
@@ -145,6 +152,12 @@ class RobotDaemon:
             self._transport.sendto(data, self.human)
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int], recv_ns: int) -> None:
+        if addr[:2] != self.human:  # FRAMEs from the human daemon go straight on
+            reply = self.status_server.answer(data, addr, self.ops_status)
+            if reply is not None:
+                if reply and self._transport is not None:
+                    self._transport.sendto(reply, addr)
+                return
         got = self.receiver.receive(data, addr, recv_ns)
         if got is None:
             return
@@ -317,6 +330,48 @@ class RobotDaemon:
             "servo": self.servo.last_stats,
         }
 
+    def ops_status(self) -> dict[str, Any]:
+        """``status()`` and what supervision sees: ``hrc-robot status``, STATUS=."""
+        st = self.status()
+        age = time.monotonic() - self.servo.last_heartbeat if self.servo.last_heartbeat else -1.0
+        return {
+            "fault": st.pop("fault"),
+            "arm_fault": self._arm_fault,
+            "servo_alive": not self.liveness.reason,
+            "servo_why": self.liveness.reason,
+            "servo_heartbeat_age_s": round(age, 3),
+            "watchdog_fed": self.notifier.counters["watchdog"],
+            **st,
+        }
+
+    def _notify(self) -> None:
+        """WATCHDOG=1 only while the servo path is alive (hrc.ops.liveness)."""
+        was = self.liveness.reason
+        why = self.liveness.update(
+            time.monotonic(),
+            process_alive=self.servo.process.is_alive(),
+            heartbeat_fresh=self.servo.child_alive(),
+            running=self.state.running,
+            ticks=self.servo.last_stats.get("ticks"),
+        )
+        if why and not was and self.notifier.watchdog_s is not None:
+            log.error("%s: withholding the systemd watchdog (it restarts the daemon)", why)
+        self.notifier.tick(healthy=not why, status=self._status_line)
+
+    def _status_line(self) -> str:
+        st = self.status()
+        servo = st["servo"].get("lateness_us", {}) if isinstance(st["servo"], dict) else {}
+        line = (
+            f"{st['frames']} frames, {st['decisions']} decisions,"
+            f" {len(self.state.responses)} responses, servo p99 lateness"
+            f" {servo.get('p99', float('nan')):.0f} us"
+        )
+        if self.liveness.reason:
+            line = f"SERVO DOWN: {self.liveness.reason}; " + line
+        if self.state.fault:
+            line = f"FAULT: {self.state.fault} (systemctl reload = recover); " + line
+        return line
+
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
         net = self.config.network
@@ -342,17 +397,22 @@ class RobotDaemon:
                     loop.add_signal_handler(sig, handler)
                     removers.append(sig)
         self.ready.set()
+        host, port = transport.get_extra_info("sockname")[:2]
+        log.info("hrc-robot on %s:%d (status: hrc-robot status --port %d)", host, port, port)
+        self.notifier.ready(f"listening on {host}:{port}")
         try:
             while not self._stopping.is_set():
                 now = time.monotonic_ns()
                 for data in self.subscription.due(now):
                     self._send(data)
                 self._supervise()
+                self._notify()
                 if self._recover_requested:
                     await self._recover()
                 with contextlib.suppress(asyncio.TimeoutError):
                     await asyncio.wait_for(self._stopping.wait(), 0.05)
         finally:
+            self.notifier.stopping()
             for sig in removers:
                 loop.remove_signal_handler(sig)
             self._send(self.subscription.unsubscribe())
