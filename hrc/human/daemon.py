@@ -42,6 +42,7 @@ from hrc.human.subscriptions import SubscriberTable
 from hrc.mocap.record import encode_mocap_record
 from hrc.mocap.sample import MocapSample
 from hrc.mocap.source import MocapSource
+from hrc.ops.sdnotify import Notifier, keepalive
 from hrc.taps import TapContext, config_metadata, open_taps
 from hrc.wire import Hello, Status
 
@@ -122,6 +123,8 @@ class HumanDaemon:
         self._emulator: Any = None
         self._latest_mocap: MocapSample | None = None
         self.ready = asyncio.Event()
+        #: systemd (Type=notify): READY, STATUS, STOPPING, WATCHDOG from the event loop.
+        self.notifier = Notifier.from_env()
         #: Set once any robot holds a lease (an as-fast-as-possible replay waits for it).
         self.subscribed = asyncio.Event()
         # Extra BLE sensors and the dashboard (docs/dashboard.md).
@@ -272,6 +275,16 @@ class HumanDaemon:
                 self.stats.send_latency.summary_us().get("p99_us", "-"),
             )
 
+    def status_line(self) -> str:
+        """One line for ``systemctl status`` (STATUS=)."""
+        now = self.clock()
+        glove, mocap = self.stats.glove.rate_hz(now), self.stats.mocap.rate_hz(now)
+        return (
+            f"glove {glove:.1f} Hz, mocap {mocap:.1f} Hz,"
+            f" {len(self.table.targets(now))} subscribers,"
+            f" {self.stats.datagrams_sent} datagrams sent"
+        )
+
     def _on_glove_read(self, t_ns: int, data: bytes) -> None:
         if self.capture is not None:
             self.capture.glove_read(t_ns, data)
@@ -298,6 +311,7 @@ class HumanDaemon:
         self._local = transport.get_extra_info("sockname")[:2]
         tasks: list[asyncio.Task[None]] = []
         supervisor: asyncio.Task[None] | None = None
+        notify: asyncio.Task[None] | None = None
         dash: Any = None
         removers = self._install_signals(loop)
         try:
@@ -305,6 +319,9 @@ class HumanDaemon:
             supervisor = asyncio.create_task(self._supervise(), name="supervise")
             dash = await self._start_extras()
             self.ready.set()
+            self.notifier.ready(self.status_line())
+            # The watchdog is fed from this event loop: if it blocks, systemd restarts us.
+            notify = asyncio.create_task(keepalive(self.notifier, self.status_line), name="sd")
             log.info(
                 "hrc-human session %08x on %s:%d: glove %s, mocap %s",
                 self.session_id,
@@ -325,10 +342,13 @@ class HumanDaemon:
                 if not tasks:
                     break  # a finite source (a replay) ended
         finally:
+            self.notifier.stopping()
             for r in removers:
                 r()
             if supervisor is not None:
                 supervisor.cancel()
+            if notify is not None:
+                notify.cancel()
             await self.sensors.stop()
             if dash is not None:
                 await dash.stop()
