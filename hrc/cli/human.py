@@ -9,6 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from hrc.cli import human_ops
 from hrc.cli.common import base_parser, print_json, run_main
 from hrc.taps.config import add_tap_arguments, apply_tap_arguments
 
@@ -195,6 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--every", type=int, default=20, help="print every Nth frame")
     m.add_argument("--seed", type=int, default=1)
     m.set_defaults(func=_cmd_demo)
+    human_ops.register(sub)
     return p
 
 
