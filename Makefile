@@ -43,3 +43,36 @@ models: $(STAMP)
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis
+
+## install: both daemons as system services (as root; docs/operations.md). A venv in
+## $(PREFIX) (its bin/ holds hrc-human and hrc-robot), the units, the glove's udev rule,
+## the hrc user (sysusers.d), and the shipped configs in /etc/hrc unless already there.
+## DESTDIR stages the files for a package instead (nothing is then started or reloaded).
+PREFIX  ?= /opt/hrc
+DESTDIR ?=
+UNITDIR ?= /etc/systemd/system
+.PHONY: install
+install:
+	test -x $(DESTDIR)$(PREFIX)/bin/python || $(PYTHON) -m venv $(DESTDIR)$(PREFIX)
+	$(DESTDIR)$(PREFIX)/bin/python -m pip install -q --upgrade pip
+	$(DESTDIR)$(PREFIX)/bin/python -m pip install -q .
+	install -d $(DESTDIR)$(UNITDIR)/hrc-human.service.d $(DESTDIR)/etc/udev/rules.d \
+		$(DESTDIR)/usr/lib/sysusers.d $(DESTDIR)/etc/hrc $(DESTDIR)$(PREFIX)/share/doc
+	install -m 0644 systemd/hrc-human.service systemd/hrc-robot.service \
+		systemd/hrc-rfcomm.service $(DESTDIR)$(UNITDIR)/
+	install -m 0644 systemd/hrc-human.service.d/10-glove-device.conf \
+		$(DESTDIR)$(UNITDIR)/hrc-human.service.d/
+	install -m 0644 systemd/99-hrc-glove.rules $(DESTDIR)/etc/udev/rules.d/
+	install -m 0644 systemd/hrc.sysusers.conf $(DESTDIR)/usr/lib/sysusers.d/hrc.conf
+	for f in daemons/human.toml daemons/robot.toml systemd/glove.env; do \
+		dest=$(DESTDIR)/etc/hrc/$$(basename $$f); \
+		test -e $$dest || install -m 0644 $$f $$dest; \
+	done
+	install -m 0644 docs/*.md $(DESTDIR)$(PREFIX)/share/doc/
+	if [ -z "$(DESTDIR)" ]; then \
+		systemd-sysusers hrc.conf 2>/dev/null || systemd-sysusers; \
+		systemctl daemon-reload; \
+		udevadm control --reload && udevadm trigger --subsystem-match=tty || true; \
+		echo "installed: edit /etc/hrc/*.toml, check with hrc-robot/hrc-human check-config and doctor,"; \
+		echo "then: systemctl enable --now hrc-robot (robot PC) or hrc-human (glove PC)"; \
+	fi
