@@ -44,11 +44,14 @@ def frames_of(gesture: str, index: int, *, stand_only: bool = False) -> list[tup
     return [(a.recv_ns, encode_frame(a.frame)) for a, _ in rows]
 
 
-async def _replay(capture: Path, port: int) -> RobotDaemon:
+async def _replay(
+    capture: Path, port: int, responses: dict[str, str] | None = None
+) -> RobotDaemon:
+    paths = {g: str(bundled(f)) for g, f in RESPONSES.items()} | (responses or {})
     cfg = RobotConfig(
         intent=IntentConfig(model=str(bundled(INTENT))),
         network=RobotNetworkConfig(human_port=port),
-        responses=ResponsesConfig(**{g: str(bundled(f)) for g, f in RESPONSES.items()}),
+        responses=ResponsesConfig(**paths),
     )
     rd = RobotDaemon(cfg)
     task = asyncio.create_task(rd.run())
@@ -58,7 +61,7 @@ async def _replay(capture: Path, port: int) -> RobotDaemon:
         robot = rd._transport.get_extra_info("sockname")[:2]
         stats = await replay_frames(capture, robot, bind=("127.0.0.1", port))
         assert stats.frames > 0 and stats.received > 0  # it subscribed and pinged
-        for _ in range(400):  # let a running response finish
+        for _ in range(1200):  # let a running response (or a whole plan) finish
             if not rd.state.running:
                 break
             await asyncio.sleep(0.05)
@@ -112,3 +115,20 @@ def test_capture_frames_ignores_what_is_not_a_human_frame(tmp_path: Path) -> Non
             w.write(CaptureRecord(t + 2, LINKTYPE_RAW, other))
     assert [p for _, p in capture_frames(cap)] == [p for _, p in data]
 
+
+
+def test_a_grab_capture_runs_the_planned_handover_action_by_action(tmp_path: Path) -> None:
+    port = free_port()
+    cap = tmp_path / "grab.pcapng"
+    write_capture(cap, [frames_of("grab", 0)], port)
+    task = Path(__file__).resolve().parents[1] / "hrc" / "tasks" / "handover" / "task.json"
+    rd = asyncio.run(
+        asyncio.wait_for(_replay(cap, port, responses={"grab": str(task)}), 180)
+    )
+    assert [d.gesture for d in rd.state.decisions] == ["grab"]
+    # One trajectory per planned action, each started when the previous ended;
+    # the sim arm has no object, so a closed gripper reads as a missed grasp.
+    sent = [g for g, _ in rd.state.responses]
+    assert len(sent) == len(rd.servo.results) >= 4 and set(sent) == {"grab"}
+    assert all(r.arm_error == 0 for r in rd.servo.results)
+    assert not rd.state.running and rd._episode is None

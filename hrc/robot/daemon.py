@@ -23,11 +23,14 @@ from typing import Any
 import numpy as np
 
 from hrc.dashboard.robot_feed import RobotFeed
-from hrc.errors import TransportError
+from hrc.errors import ConfigError, TransportError
 from hrc.glove.message import NOMINAL_PERIOD_S
 from hrc.ops.liveness import ServoLiveness
 from hrc.ops.sdnotify import Notifier
 from hrc.ops.status_server import StatusServer
+from hrc.plan.episode import PlanEpisode
+from hrc.plan.planner import Planner, PlanStep
+from hrc.plan.task import load_task
 from hrc.robot.arm.base import Arm
 from hrc.robot.arm.factory import arm_factory as factory_for
 from hrc.robot.config import RobotConfig
@@ -38,12 +41,22 @@ from hrc.robot.intent.gep_decoder import make_decoder
 from hrc.robot.intent.onnx_model import IntentModel
 from hrc.robot.promp import ProMP, load
 from hrc.robot.receiver import AcceptedFrame, FrameReceiver
+from hrc.robot.servo.loop import RunResult
 from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
 from hrc.robot.subscription import SubscriptionClient
 from hrc.taps import CommandEvent, DecisionEvent, TapContext, config_metadata, open_taps
 from hrc.wire import ControlDatagram
 
 log = logging.getLogger("hrc.robot")
+
+
+def _load_response(path: str) -> ProMP | PlanEpisode:
+    """A ProMP file, or a task (task.json): planned action by action."""
+    if path.endswith("task.json"):
+        task = load_task(path)
+        model, name = task.action_model()
+        return PlanEpisode(task, Planner(task.grammar, model, model_name=name))
+    return load(path)
 
 
 @dataclass
@@ -98,9 +111,13 @@ class RobotDaemon:
         self.explain_sender = ExplanationSender(session_id=self.subscription.session_id)
         self.explain_to = ex.addresses()
         self.explain_log = JsonLinesLog(ex.log) if ex.log else None
-        self.responses: dict[str, ProMP] = {
-            g: load(p) for g, p in config.responses.paths().items()
+        self.responses: dict[str, ProMP | PlanEpisode] = {
+            g: _load_response(p) for g, p in config.responses.paths().items()
         }
+        #: The planned response running now (task responses), and the arm's last
+        #: reported pose (the next plan step starts there).
+        self._episode: tuple[str, PlanEpisode] | None = None
+        self._last_q: tuple[float, ...] = ()
         self._arm_factory = arm_factory or factory_for(config.arm)
         self.servo = self._new_servo()
         self.state = RobotState()
@@ -197,7 +214,7 @@ class RobotDaemon:
         return self.state.running or bool(self.state.fault)
 
     def _trigger(self, decision: Decision) -> None:
-        traj_model = self.responses.get(decision.gesture)
+        response = self.responses.get(decision.gesture)
         log.info(
             "decision %s at %.3f s (%s), probabilities %s",
             decision.gesture,
@@ -207,20 +224,25 @@ class RobotDaemon:
         )
         self.state.decisions.append(decision)
         n = len(self.state.decisions)
-        if traj_model is None:
+        if response is None:
             self._explain(
                 self.explainer.action(
                     decision.t_s, decision.gesture, "none", f"decision #{n}: no response configured"
                 )
             )
             return  # no response configured for this gesture: logged only
+        if isinstance(response, PlanEpisode):
+            step, traj = response.start(self._last_q or None)
+            if traj is None:
+                self._explain_step(decision.t_s, decision.gesture, step, f"decision #{n}")
+                return
+            self._episode = (decision.gesture, response)
+            self._send_response(decision.gesture, traj, response.task.promps[step.action or ""])
+            self._explain_step(decision.t_s, decision.gesture, step, f"decision #{n}")
+            return
         dt = self.config.servo.period_ms / 1e3
-        traj = np.ascontiguousarray(traj_model.mean_trajectory(dt=dt))
-        self.servo.send_trajectory(traj)
-        if self.taps:
-            self._tap_pending.append((self.servo, decision.gesture, traj))
-        if self.dashboard is not None:
-            self.dashboard.on_trajectory(decision.gesture, traj, traj_model)
+        traj = np.ascontiguousarray(response.mean_trajectory(dt=dt))
+        self._send_response(decision.gesture, traj, response)
         self._explain(
             self.explainer.action(
                 decision.t_s,
@@ -230,8 +252,48 @@ class RobotDaemon:
                 f"decision #{n}",
             )
         )
-        self.state.responses.append((decision.gesture, time.monotonic_ns()))
+
+    def _send_response(self, gesture: str, traj: np.ndarray[Any, Any], promp: ProMP) -> None:
+        traj = np.ascontiguousarray(traj)
+        self.servo.send_trajectory(traj)
+        if self.taps:
+            self._tap_pending.append((self.servo, gesture, traj))
+        if self.dashboard is not None:
+            self.dashboard.on_trajectory(gesture, traj, promp)
+        self.state.responses.append((gesture, time.monotonic_ns()))
         self.state.running = True
+
+    def _explain_step(self, t_s: float, gesture: str, step: PlanStep, why: str) -> None:
+        """A plan step as an explanation: the action chosen and why, or the end."""
+        action = f"plan step {step.index}: {step.action or 'end'}"
+        others = ", ".join(
+            f"{c.action or 'end'} ({c.why})" for c in step.alternatives[:3] if c.why
+        )
+        reason = f"{why}: {step.reason}" + (f"; not {others}" if others else "")
+        self._explain(self.explainer.action(t_s, gesture, action, reason))
+
+    def _next_step(self, result: RunResult) -> bool:
+        """After a plan action: plan and send the next one; False when the plan ended."""
+        assert self._episode is not None
+        gesture, episode = self._episode
+        last = self.state.decisions[-1].t_s if self.state.decisions else 0.0
+        if result.arm_error != 0 or result.stopped or not self._last_q:
+            episode.abort()
+            self._episode = None
+            return False
+        try:
+            step, traj = episode.finished(self._last_q)
+        except ConfigError as exc:  # an infeasible step: stop, say why
+            log.error("plan for %s stopped: %s", gesture, exc)
+            episode.abort()
+            self._episode = None
+            return False
+        self._explain_step(last, gesture, step, "plan")
+        if traj is None:
+            self._episode = None
+            return False
+        self._send_response(gesture, traj, episode.task.promps[step.action or ""])
+        return True
 
     def _tap_frame(self, acc: AcceptedFrame, probs: Any, decision: Decision | None) -> None:
         self.taps.intent(acc.recv_ns, probs)
@@ -464,6 +526,10 @@ class RobotDaemon:
             self._tap_servo()
         for result in self.servo.results[self._results_seen :]:
             self.state.running = False
+            if result.final_q:
+                self._last_q = result.final_q
+            if self._episode is not None and self._next_step(result):
+                continue  # the next action of a planned response is running
             last = self.state.decisions[-1] if self.state.decisions else None
             self._explain(
                 self.explainer.done(
