@@ -14,6 +14,7 @@ import asyncio
 import contextlib
 import logging
 import signal
+import socket
 import sys
 import time
 from collections.abc import Callable
@@ -48,6 +49,26 @@ from hrc.taps import CommandEvent, DecisionEvent, TapContext, config_metadata, o
 from hrc.wire import ControlDatagram
 
 log = logging.getLogger("hrc.robot")
+
+
+#: Socket receive buffer asked for: a burst (a host stall on either side, several
+#: human streams) queues in the kernel instead of being dropped at the socket.
+RCVBUF_BYTES = 4 << 20
+
+
+def _grow_receive_buffer(transport: asyncio.DatagramTransport) -> None:
+    sock = transport.get_extra_info("socket")
+    if sock is None:
+        return
+    with contextlib.suppress(OSError):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+    got = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    if got < RCVBUF_BYTES:  # Linux caps it at net.core.rmem_max (and reports double)
+        log.info(
+            "UDP receive buffer %d bytes (asked %d; raise net.core.rmem_max for more)",
+            got,
+            RCVBUF_BYTES,
+        )
 
 
 def _load_response(path: str) -> ProMP | PlanEpisode:
@@ -446,6 +467,7 @@ class RobotDaemon:
                 f"cannot bind UDP {net.bind_host}:{net.bind_port}: {exc.strerror or exc}"
             ) from exc
         self._transport = transport
+        _grow_receive_buffer(transport)
         dash = await self._start_dashboard()
         await asyncio.to_thread(self.servo.start)
         removers = []
