@@ -60,6 +60,7 @@ LAYERS: dict[str, int] = {
     "hrc.dashboard.hub": 1,
     "hrc.dashboard.config": 1,
     "hrc.human.sensor_record": 1,
+    "hrc.security": 1,
     "hrc.cli": 4,
 }
 HUMAN_SIDE = (

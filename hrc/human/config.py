@@ -42,6 +42,7 @@ from hrc.mocap.config import (
     ViconMocapConfig,
 )
 from hrc.mocap.table import TableFrame
+from hrc.security.config import SecurityConfig, resolve_key_paths
 from hrc.settings import KeySpec, dumps_toml, iter_keys, kind_of, load_toml, to_mapping, toml_value
 from hrc.taps.config import TapsConfig
 from hrc.wire import DEFAULT_PORT
@@ -154,6 +155,7 @@ class HumanConfig:
     taps: TapsConfig = field(default_factory=TapsConfig)
     dashboard: DashboardConfig = field(default_factory=DashboardConfig)
     sensors: tuple[BleSensorConfig, ...] = ()
+    security: SecurityConfig = field(default_factory=SecurityConfig)
 
     def __post_init__(self) -> None:
         ids = [s.id for s in self.sensors]
@@ -184,7 +186,8 @@ def load_human_config(path: str | os.PathLike[str]) -> HumanConfig:
     base = Path(path).resolve().parent
     resolved = _resolve_paths(config, "", base, source)
     assert isinstance(resolved, HumanConfig)
-    return resolved
+    # Key files, like every path, are relative to the config file's folder.
+    return dataclasses.replace(resolved, security=resolve_key_paths(resolved.security, base))
 
 
 def _is_path_field(name: str) -> bool:
@@ -499,6 +502,10 @@ _SECTION_INTRO: Final[dict[str, str]] = {
     "status": "The status summary.",
     "dashboard": "The live dashboard in a browser (docs/dashboard.md); off unless enabled.",
     "taps": "Also publish to the lab's tools: MCAP log, LSL outlets, zenoh (docs/ecosystem.md).",
+    "security": (
+        "Datagram authentication (docs/security.md): a pre-shared MAC key, or an explicit,"
+        " loudly logged insecure mode. `hrc-human run` refuses to start with neither."
+    ),
 }
 
 

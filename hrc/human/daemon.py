@@ -43,6 +43,7 @@ from hrc.mocap.record import encode_mocap_record
 from hrc.mocap.sample import MocapSample
 from hrc.mocap.source import MocapSource
 from hrc.ops.sdnotify import Notifier, keepalive
+from hrc.security import load_security
 from hrc.taps import TapContext, config_metadata, open_taps
 from hrc.wire import Hello, Status
 
@@ -103,7 +104,13 @@ class HumanDaemon:
         self.session_id = session_id or _session_id_for(config)
         self.started_ns = clock()
         self.stats = _Stats()
-        self.builder = FrameBuilder(self.session_id, stale_ns=int(config.mocap_stale_ms * 1e6))
+        # [security]: the MAC key seals every FRAME and reply and must verify every request.
+        self.security = load_security(config.security)
+        self.builder = FrameBuilder(
+            self.session_id,
+            stale_ns=int(config.mocap_stale_ms * 1e6),
+            trailer=self.security.trailer,
+        )
         net = config.network
         self.table = SubscriberTable(
             session_id=self.session_id,
@@ -112,6 +119,8 @@ class HumanDaemon:
             max_subscribers=net.max_subscribers,
             hello=self._hello,
             status=self._status,
+            trailer=self.security.trailer,
+            replay=self.security.guard,
         )
         path = capture_path or config.capture.path
         self.capture = SessionCapture(path) if path else None
@@ -172,6 +181,7 @@ class HumanDaemon:
             "subscribers": len(self.table.targets(now)),
             "capture_failed": self.capture.failed if self.capture is not None else "",
         }
+        out.update({f"security_{k}": v for k, v in self.security.status().items()})
         for name, meter in (("glove", s.glove), ("mocap", s.mocap)):
             age = meter.age_s(now)
             out[f"{name}_age_s"] = round(age, 4) if age is not None else -1.0
@@ -254,6 +264,7 @@ class HumanDaemon:
         while True:
             await asyncio.sleep(interval)
             now = self.clock()
+            self.security.tick(now / 1e9)  # insecure mode: the WARNING again every minute
             for name, meter, wanted in (
                 ("glove", self.stats.glove, True),
                 ("mocap", self.stats.mocap, self._mocap is not None),
@@ -279,11 +290,18 @@ class HumanDaemon:
         """One line for ``systemctl status`` (STATUS=)."""
         now = self.clock()
         glove, mocap = self.stats.glove.rate_hz(now), self.stats.mocap.rate_hz(now)
-        return (
+        return ("INSECURE, " if self.security.insecure else "") + (
             f"glove {glove:.1f} Hz, mocap {mocap:.1f} Hz,"
             f" {len(self.table.targets(now))} subscribers,"
             f" {self.stats.datagrams_sent} datagrams sent"
         )
+
+    def _log_security(self) -> None:
+        st = self.security.status()
+        if self.security.insecure:
+            self.security.tick(self.clock() / 1e9)  # the first of the minutely WARNINGs
+        else:
+            log.info("datagrams authenticated: MAC key id %s", st["key_id"])
 
     def _on_glove_read(self, t_ns: int, data: bytes) -> None:
         if self.capture is not None:
@@ -330,6 +348,7 @@ class HumanDaemon:
                 self.config.glove.kind,
                 self.config.mocap.kind,
             )
+            self._log_security()
             stop_wait = asyncio.ensure_future(self._stopping.wait())
             while not self._stopping.is_set():
                 done, _ = await asyncio.wait(

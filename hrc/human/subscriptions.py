@@ -13,6 +13,9 @@ Policy, beyond the spec's letter:
   the request capped at the configured lease, or 0 when ``lease_ms`` was 0
   (which ends the lease) or when the table is full (a refusal; the robot
   retries with its next renewal).
+* With a MAC trailer (``trailer``), a datagram that does not verify is
+  dropped unanswered like a stranger's, and ``replay`` drops verified ones
+  seen before (docs/security.md).
 * Replies are checked with the reference decoder before they are sent, and a
   ``status`` whose counters exceed the CONTROL limits (64 map pairs, a
   1024-byte body) keeps the counters that fit plus ``counters_omitted``.
@@ -27,6 +30,7 @@ from dataclasses import dataclass
 from typing import Final, TypeAlias
 
 from hrc.errors import DecodeError
+from hrc.security.replay import ReplayGuard
 from hrc.wire import (
     ControlDatagram,
     ControlMessage,
@@ -43,6 +47,7 @@ from hrc.wire import (
     decode_datagram,
     encode_control,
 )
+from hrc.wire.trailer import CRC32, Trailer
 
 Addr: TypeAlias = tuple[str, int]
 Network: TypeAlias = ipaddress.IPv4Network | ipaddress.IPv6Network
@@ -102,6 +107,8 @@ class SubscriberTable:
         max_subscribers: int,
         hello: Callable[[int], Hello],
         status: Callable[[], Status],
+        trailer: Trailer = CRC32,
+        replay: ReplayGuard | None = None,
     ) -> None:
         if not 0 < session_id < _SEQ_MOD:
             raise ValueError(f"session_id must be a non-zero u32, got {session_id}")
@@ -115,6 +122,10 @@ class SubscriberTable:
         self._max = max_subscribers
         self._hello = hello
         self._status = status
+        # With a MAC trailer, only key holders can subscribe, stop or ask for status,
+        # and a verified request replayed later is dropped (drop_replay).
+        self.trailer = trailer
+        self.replay = replay
         self._seq = 0
         self._subs: dict[Addr, Subscriber] = {}
         self._counts: Counter[str] = Counter()
@@ -157,9 +168,14 @@ class SubscriberTable:
             self._counts["rx_denied"] += 1
             return []
         try:
-            dgram = decode_datagram(data)
+            dgram = decode_datagram(data, self.trailer)
         except DecodeError as exc:
             self._counts[f"rx_bad_{exc.reason}"] += 1
+            return []
+        if self.replay is not None and self.replay.check(
+            peer[0], dgram.session_id, data[3], dgram.seq
+        ):
+            self._counts["drop_replay"] += 1
             return []
         if isinstance(dgram, FrameDatagram):
             self._counts["rx_frame"] += 1  # the human side sends FRAMEs, never takes them
@@ -228,8 +244,8 @@ class SubscriberTable:
     def _encode(self, msg: ControlMessage) -> bytes | None:
         """The datagram, or None when a conforming receiver would reject it."""
         try:
-            data = encode_control(ControlDatagram(self.session_id, self._seq, msg))
-            decode_control(data)
+            data = encode_control(ControlDatagram(self.session_id, self._seq, msg), self.trailer)
+            decode_control(data, self.trailer)
         except (ValueError, DecodeError):
             return None
         return data

@@ -171,6 +171,7 @@ ROBOT_SECTIONS: Final[dict[str, str]] = {
     "explain": "Explanation records of decisions and actions.",
     "taps": "Copies of the data for other tools (MCAP, LSL, zenoh).",
     "dashboard": "The browser dashboard.",
+    "security": "Datagram authentication: the MAC key, or insecure mode (docs/security.md).",
 }
 
 ROBOT_INTRO: Final[tuple[str, ...]] = (

@@ -21,8 +21,10 @@ from typing import Any, Final
 import msgpack
 
 from hrc.errors import DecodeError
+from hrc.security.replay import ReplayGuard
 from hrc.wire import ControlDatagram, Status, StatusRequest, decode_datagram, encode_control
 from hrc.wire.constants import CONTROL_MAX_BODY
+from hrc.wire.trailer import CRC32, Trailer
 
 Scalar = int | float | str | bool
 #: The wire's limits on a status body (hrc.wire.control): 64 map entries, 256-byte strings.
@@ -91,10 +93,15 @@ class StatusServer:
         *,
         max_per_s: float = 20.0,
         clock: Callable[[], float] = time.monotonic,
+        trailer: Trailer = CRC32,
+        replay: ReplayGuard | None = None,
     ) -> None:
         self.allow = (*_LOOPBACK, *(_network(a) for a in allow))
         self.max_per_s = max_per_s
         self.clock = clock
+        # With a MAC: only key holders get an answer, and each request only once.
+        self.trailer = trailer
+        self.replay = replay
         self.started = clock()
         self.session_id = secrets.randbits(32) | 1
         self._seq = 0
@@ -128,11 +135,16 @@ class StatusServer:
         if not self.permitted(str(addr[0])):
             return None
         try:
-            dgram = decode_datagram(data)
+            dgram = decode_datagram(data, self.trailer)
         except DecodeError:
             return None
         if not (isinstance(dgram, ControlDatagram) and isinstance(dgram.message, StatusRequest)):
             return None
+        if self.replay is not None and self.replay.check(
+            str(addr[0]), dgram.session_id, data[3], dgram.seq
+        ):
+            self.counters["refused"] += 1
+            return b""  # handled: a replayed request is not answered
         if not self._take_token():
             self.counters["rate_limited"] += 1
             return b""  # handled: a request, but not answered now
@@ -140,7 +152,7 @@ class StatusServer:
         st = fit_status(counters, self.clock() - self.started)
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         self.counters["answered"] += 1
-        return encode_control(ControlDatagram(self.session_id, self._seq, st))
+        return encode_control(ControlDatagram(self.session_id, self._seq, st), self.trailer)
 
 
 __all__ = ["MAX_COUNTERS", "StatusServer", "fit_status", "flatten_status"]

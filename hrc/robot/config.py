@@ -17,6 +17,7 @@ from typing import Literal
 from hrc.dashboard.config import DashboardConfig
 from hrc.errors import ConfigError
 from hrc.models import bundled
+from hrc.security.config import SecurityConfig, resolve_key_paths
 from hrc.settings import load_toml
 from hrc.taps.config import TapsConfig
 from hrc.wire import DEFAULT_PORT
@@ -176,6 +177,8 @@ class RobotConfig:
     #: MCAP log, LSL outlets, zenoh bridge (docs/ecosystem.md).
     taps: TapsConfig = field(default_factory=TapsConfig)
     dashboard: DashboardConfig = field(default_factory=DashboardConfig)
+    #: Datagram authentication: the MAC key, or insecure mode (docs/security.md).
+    security: SecurityConfig = field(default_factory=SecurityConfig)
 
 
 #: A model path ``bundled:intent.onnx`` names a file shipped with hrc (hrc/models).
@@ -227,6 +230,7 @@ def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
     responses = ResponsesConfig(
         **{k: resolve(f"responses.{k}", v) for k, v in cfg.responses.paths().items()}
     )
+    security = resolve_key_paths(cfg.security, base)
     return dataclasses.replace(
-        cfg, intent=intent, responses=responses, explain=explain, taps=taps
+        cfg, intent=intent, responses=responses, explain=explain, taps=taps, security=security
     )

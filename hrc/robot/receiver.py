@@ -2,7 +2,9 @@
 
 Every datagram is decoded and checked before anything acts on it: unknown
 senders, undecodable bytes (bad trailer, wrong version, ...), duplicates,
-reordered and late FRAMEs are dropped and counted by reason. A new session id
+reordered and late FRAMEs are dropped and counted by reason; with a MAC
+trailer, replays of verified datagrams too (``drop_replay``), so nothing that
+failed a check reaches the intent model. A new session id
 (the human daemon restarted) resets the per-session state and says so, so the
 intent model can reset its state too. No accepted FRAME for ``stale_ns`` means
 stale input: the caller must not start a new response until fresh data comes.
@@ -15,6 +17,7 @@ from collections import Counter
 from dataclasses import dataclass
 
 from hrc.errors import DecodeError
+from hrc.security.replay import ReplayGuard
 from hrc.wire import ControlDatagram, FrameDatagram, decode_datagram
 from hrc.wire.trailer import CRC32, Trailer
 
@@ -45,12 +48,15 @@ class FrameReceiver:
         stale_ns: int = 100_000_000,
         max_age_ns: int | None = None,
         trailer: Trailer = CRC32,
+        replay: ReplayGuard | None = None,
     ) -> None:
         self.human = (str(ipaddress.ip_address(human[0])), human[1])
         self.stale_ns = stale_ns
         # A FRAME whose send time is older than this (after clock sync) is late.
         self.max_age_ns = max_age_ns
         self.trailer = trailer
+        # With a MAC: a verified datagram seen before (a replay) is dropped too.
+        self.replay = replay
         self.session_id: int | None = None
         self.last_seq: int | None = None
         self.last_accept_ns: int | None = None
@@ -80,6 +86,11 @@ class FrameReceiver:
             d = decode_datagram(data, self.trailer)
         except DecodeError as exc:
             c[f"drop_{exc.reason}"] += 1
+            return None
+        if self.replay is not None and self.replay.check(
+            self.human[0], d.session_id, data[3], d.seq
+        ):
+            c["drop_replay"] += 1
             return None
         if isinstance(d, ControlDatagram):
             c["control"] += 1

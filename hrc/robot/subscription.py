@@ -23,6 +23,7 @@ from hrc.wire import (
     Unsubscribe,
     encode_control,
 )
+from hrc.wire.trailer import CRC32, Trailer
 
 
 @dataclass
@@ -32,6 +33,8 @@ class SubscriptionClient:
     ping_interval_ns: int = 1_000_000_000
     session_id: int = field(default_factory=lambda: secrets.randbits(32) | 1)
     clock: ClockSync = field(default_factory=ClockSync)
+    #: Seals every subscribe/ping/unsubscribe (a MacTrailer when a key is set).
+    trailer: Trailer = CRC32
     hello: Hello | None = None
     granted_ms: int = 0
     _seq: int = 0
@@ -43,7 +46,7 @@ class SubscriptionClient:
 
     def _control(self, msg: Subscribe | Ping | Unsubscribe) -> bytes:
         self._seq = (self._seq + 1) & 0xFFFFFFFF
-        return encode_control(ControlDatagram(self.session_id, self._seq, msg))
+        return encode_control(ControlDatagram(self.session_id, self._seq, msg), self.trailer)
 
     def due(self, now_ns: int) -> list[bytes]:
         """Datagrams to send to the human daemon now (renewal, clock ping)."""

@@ -30,7 +30,7 @@ from hrc.wire.control import (
     encode_control,
 )
 from hrc.wire.frame import FrameDatagram, decode_frame, encode_frame
-from hrc.wire.trailer import CRC32, Crc32Trailer, Trailer
+from hrc.wire.trailer import CRC32, Crc32Trailer, MacTrailer, Trailer
 
 Datagram = FrameDatagram | ControlDatagram
 
@@ -65,6 +65,7 @@ __all__ = [
     "FrameFlags",
     "Hello",
     "Kind",
+    "MacTrailer",
     "MarkerState",
     "Ping",
     "Pong",
