@@ -45,6 +45,7 @@ from hrc.robot.receiver import AcceptedFrame, FrameReceiver
 from hrc.robot.servo.loop import RunResult
 from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
 from hrc.robot.subscription import SubscriptionClient
+from hrc.security import load_security
 from hrc.taps import CommandEvent, DecisionEvent, TapContext, config_metadata, open_taps
 from hrc.wire import ControlDatagram
 
@@ -107,8 +108,15 @@ class RobotDaemon:
         self.config = config
         net = config.network
         self.human = (net.human_host, net.human_port)
-        self.receiver = FrameReceiver(self.human, stale_ns=int(net.stale_ms * 1e6))
-        self.subscription = SubscriptionClient(lease_ms=net.lease_ms)
+        # [security]: nothing that fails the MAC or the replay window reaches the model.
+        self.security = load_security(config.security)
+        self.receiver = FrameReceiver(
+            self.human,
+            stale_ns=int(net.stale_ms * 1e6),
+            trailer=self.security.trailer,
+            replay=self.security.guard,
+        )
+        self.subscription = SubscriptionClient(lease_ms=net.lease_ms, trailer=self.security.trailer)
         self.model = IntentModel.load(config.intent.model)
         spec = self.model.spec
         self.features = FeatureBuilder(spec.mean_array(), spec.std_array())
@@ -151,7 +159,9 @@ class RobotDaemon:
         self._arm_fault = False
         # Operations (docs/operations.md): systemd notification and `hrc-robot status`.
         self.notifier = Notifier.from_env()
-        self.status_server = StatusServer(allow=(net.human_host,))
+        self.status_server = StatusServer(
+            allow=(net.human_host,), trailer=self.security.trailer, replay=self.security.guard
+        )
         self.liveness = ServoLiveness()
 
         # Dashboard (docs/dashboard.md): rows from the frame path, served by run().
@@ -411,6 +421,7 @@ class RobotDaemon:
             "clock_offset_ns": best.offset_ns if best else None,
             "rtt_ns": best.rtt_ns if best else None,
             "servo": self.servo.last_stats,
+            "security": self.security.status(),
         }
 
     def ops_status(self) -> dict[str, Any]:
@@ -449,6 +460,8 @@ class RobotDaemon:
             f" {len(self.state.responses)} responses, servo p99 lateness"
             f" {servo.get('p99', float('nan')):.0f} us"
         )
+        if self.security.insecure:
+            line = "INSECURE (unauthenticated datagrams); " + line
         if self.liveness.reason:
             line = f"SERVO DOWN: {self.liveness.reason}; " + line
         if self.state.fault:
@@ -483,12 +496,15 @@ class RobotDaemon:
         self.ready.set()
         host, port = transport.get_extra_info("sockname")[:2]
         log.info("hrc-robot on %s:%d (status: hrc-robot status --port %d)", host, port, port)
+        if not self.security.insecure:
+            log.info("datagrams authenticated: MAC key id %s", self.security.status()["key_id"])
         self.notifier.ready(f"listening on {host}:{port}")
         try:
             while not self._stopping.is_set():
                 now = time.monotonic_ns()
                 for data in self.subscription.due(now):
                     self._send(data)
+                self.security.tick(now / 1e9)  # insecure: a WARNING at start, then every minute
                 self._supervise()
                 self._notify()
                 if self._recover_requested:
