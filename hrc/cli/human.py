@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from hrc.cli import human_ops
+from hrc.cli import human_ops, human_security
 from hrc.cli.common import base_parser, print_json, run_main
 from hrc.taps.config import add_tap_arguments, apply_tap_arguments
 
@@ -67,7 +67,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hrc.human.config import load_human_config  # noqa: PLC0415
     from hrc.human.daemon import HumanDaemon  # noqa: PLC0415
 
+    from hrc.security.context import require_explicit  # noqa: PLC0415
+
     config = load_human_config(args.config)
+    require_explicit(config.security, args.config)  # a key, or insecure = true said out loud
     config = dataclasses.replace(config, taps=apply_tap_arguments(config.taps, args))
     if args.dashboard:
         from hrc.dashboard.config import enable_at  # noqa: PLC0415
@@ -197,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--seed", type=int, default=1)
     m.set_defaults(func=_cmd_demo)
     human_ops.register(sub)
+    human_security.register(sub)
     return p
 
 

@@ -16,6 +16,7 @@ from hrc.cli import (
     robot_ops,
     robot_plan,
     robot_reliability,
+    robot_security,
     robot_taps,
     robot_train,
 )
@@ -86,8 +87,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from hrc.robot.config import SimArmConfig, XArmConfig, load_robot_config  # noqa: PLC0415
     from hrc.robot.daemon import RobotDaemon  # noqa: PLC0415
+    from hrc.security.context import require_explicit  # noqa: PLC0415
 
     cfg = load_robot_config(args.config)
+    require_explicit(cfg.security, args.config)  # a key, or insecure = true said out loud
     if args.arm == "sim":
         cfg = dataclasses.replace(cfg, arm=SimArmConfig())
     elif args.arm == "xarm" or args.arm_host or args.arm_port:
@@ -191,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
         robot_train,
         robot_reliability,
         robot_taps,
+        robot_security,
     ):
         topic.register(sub, bsub)
     return p
