@@ -157,6 +157,8 @@ F.crc_status = ProtoField.uint8("hrc.trailer.crc.status", "CRC-32 status", base.
 F.crc_computed = ProtoField.uint32("hrc.trailer.crc.computed", "Computed CRC-32", base.HEX)
 F.crc_pad = ProtoField.bytes("hrc.trailer.pad", "Padding")
 F.mac = ProtoField.bytes("hrc.trailer.mac", "MAC")
+F.key_id = ProtoField.uint8("hrc.trailer.key_id", "MAC key id", base.DEC)
+F.mac_tag = ProtoField.bytes("hrc.trailer.mac.tag", "MAC tag (HMAC-SHA256, 56 bits)")
 
 local flat = {}
 local function collect(t)
@@ -244,9 +246,12 @@ local function dissect_trailer(tvb, tree, body_len, trailer_kind)
     local tr = tvb:range(body_len, TRAILER_SIZE)
     local ttree = tree:add(F.trailer, tr)
     if trailer_kind == 1 then
+        -- SPEC.md 4.2: key id byte + truncated HMAC; without the key it cannot be verified.
         ttree:add(F.mac, tr)
+        ttree:add(F.key_id, tvb:range(body_len, 1))
+        ttree:add(F.mac_tag, tvb:range(body_len + 1, TRAILER_SIZE - 1))
         ttree:add_proto_expert_info(E.mac_unverified)
-        return true, "MAC"
+        return true, "MAC key " .. tvb:range(body_len, 1):uint()
     end
     if trailer_kind ~= 0 then
         ttree:add_proto_expert_info(E.bad_trailer_kind)
