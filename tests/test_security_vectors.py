@@ -49,7 +49,7 @@ def test_dissector_shows_trailer_kind_and_key_id(tmp_path: Path) -> None:
         pkt = build_udp(UdpPacket("127.0.0.1", 47700, "127.0.0.1", 40000, data))
         w.write(CaptureRecord(1_700_000_000_000_000_000, LINKTYPE_RAW, pkt))
     lua = SPEC.parent / "wireshark" / "hrc.lua"
-    out = subprocess.run(  # noqa: S603 - fixed arguments
+    out = subprocess.run(
         [
             tshark,
             "-X",
