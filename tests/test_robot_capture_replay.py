@@ -61,6 +61,10 @@ async def _replay(
         robot = rd._transport.get_extra_info("sockname")[:2]
         stats = await replay_frames(capture, robot, bind=("127.0.0.1", port))
         assert stats.frames > 0 and stats.received > 0  # it subscribed and pinged
+        for _ in range(100):  # the last datagrams may still wait in the socket
+            if rd.receiver.counters["frames"] >= stats.frames:
+                break
+            await asyncio.sleep(0.02)
         for _ in range(1200):  # let a running response (or a whole plan) finish
             if not rd.state.running:
                 break
@@ -89,7 +93,7 @@ def test_a_wave_capture_triggers_the_wave_response_exactly_once(tmp_path: Path) 
     assert [g for g, _ in rd.state.responses] == ["wave"]
     assert len(rd.servo.results) == 1 and rd.servo.results[0].arm_error == 0
     assert not rd.state.fault
-    assert rd.receiver.counters["frames"] == n  # every FRAME accepted, in order
+    assert rd.receiver.counters["frames"] == n, dict(rd.receiver.counters)  # all, in order
 
 
 def test_a_stand_only_capture_triggers_nothing(tmp_path: Path) -> None:
