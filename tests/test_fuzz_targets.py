@@ -37,6 +37,8 @@ def test_every_parser_named_in_the_issue_has_a_target() -> None:
         "demo-csv",
         "robot-config",
         "human-config",
+        "datagram-mac",
+        "key-file",
     }
 
 

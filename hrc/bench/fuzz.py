@@ -26,7 +26,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import msgpack
 import numpy as np
@@ -36,11 +36,15 @@ from hrc.capture.linktype import LINKTYPE_RAW, LINKTYPE_USER0
 from hrc.errors import ConfigError, DecodeError
 from hrc.glove.framer import GloveFramer
 from hrc.glove.message import encode_burst
+from hrc.robot.receiver import FrameReceiver
+from hrc.security.keyfile import parse_key_text
+from hrc.security.replay import ReplayGuard
 from hrc.wire import (
     ControlDatagram,
     ControlMessage,
     FrameDatagram,
     Hello,
+    MacTrailer,
     Ping,
     Status,
     Subscribe,
@@ -153,6 +157,28 @@ def _controls() -> list[bytes]:
 
 def _datagram(data: bytes) -> None:
     decode_datagram(data)
+
+
+# A fixed, test-only key: the MAC paths (SPEC.md 4.2) are fuzzed like the CRC ones.
+_FUZZ_MAC: Final = MacTrailer({1: bytes(range(32)), 2: bytes(32)}, 1)
+
+
+def _mac_seeds() -> list[bytes]:
+    frame = FrameDatagram(0x1234, 1, 3, 2, 1, 9, 1, (0, 64, 128, 255, 10))
+    ctrl = ControlDatagram(7, 1, Subscribe(lease_ms=3000, name="hrc-robot"))
+    return [encode_frame(frame, _FUZZ_MAC), encode_control(ctrl, _FUZZ_MAC)]
+
+
+def _mac_datagram(data: bytes) -> None:
+    # The robot's whole receive path: MAC check, then the replay window, then sequencing.
+    rx = FrameReceiver(("127.0.0.1", 47700), trailer=_FUZZ_MAC, replay=ReplayGuard(64, 4))
+    for _ in range(2):  # the second time it is a replay (or still garbage)
+        rx.receive(data, ("127.0.0.1", 47700), 0)
+    decode_datagram(data, _FUZZ_MAC)
+
+
+def _key_file(data: bytes) -> None:
+    parse_key_text(data.decode("utf-8", "replace"))
 
 
 def _control_body(body: bytes) -> None:
@@ -299,6 +325,14 @@ def targets() -> dict[str, Target]:
             [builtin_grammar("gestures").encode()],
             (ConfigError,),
             4096,
+        ),
+        Target("datagram-mac", _mac_datagram, _mac_seeds(), (DecodeError,), 1500),
+        Target(
+            "key-file",
+            _key_file,
+            [b"# c\nhrc-key-v1 1 " + bytes(range(32)).hex().encode() + b"\n"],
+            (ConfigError,),
+            512,
         ),
         _demo_target(),
         _config_target("robot"),
