@@ -66,7 +66,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from hrc.human.config import load_human_config  # noqa: PLC0415
     from hrc.human.daemon import HumanDaemon  # noqa: PLC0415
-
     from hrc.security.context import require_explicit  # noqa: PLC0415
 
     config = load_human_config(args.config)
