@@ -134,6 +134,9 @@ port = "{pty}"
 
 [mocap]
 kind = "{mocap}"
+
+[security]
+insecure = true  # a local benchmark; hrc-human run needs a key or this said out loud
 """
     )
 
