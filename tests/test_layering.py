@@ -37,6 +37,7 @@ LAYERS: dict[str, int] = {
     "hrc.demo": 3,
     "hrc.models": 1,
     "hrc.gep": 1,
+    "hrc.robot.intent.trust": 1,
     "hrc.grammars": 1,
     "hrc.human": 3,
     "hrc.robot": 3,

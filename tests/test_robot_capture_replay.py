@@ -136,3 +136,28 @@ def test_a_grab_capture_runs_the_planned_handover_action_by_action(tmp_path: Pat
     assert len(sent) == len(rd.servo.results) >= 4 and set(sent) == {"grab"}
     assert all(r.arm_error == 0 for r in rd.servo.results)
     assert not rd.state.running and rd._episode is None
+
+
+def test_a_wave_on_held_mocap_data_triggers_nothing(tmp_path: Path) -> None:
+    """Mocap dropout beyond the fill horizon: the markers are LOST (positions held),
+    the model still steps, but held data never starts a response."""
+    import dataclasses  # noqa: PLC0415
+
+    from hrc.wire import MarkerState, decode_frame  # noqa: PLC0415
+
+    port = free_port()
+    sd = synth_demo("wave", 0, SEED)
+    onset = next(i for i, lab in enumerate(sd.truth) if lab != "stand")
+    rows = []
+    for i, a in enumerate(sd.accepted):
+        f = a.frame
+        if i >= onset - 20:  # the hand vanishes just before the wave, for good
+            f = dataclasses.replace(f, marker_states=(MarkerState.LOST,) * 5)
+        rows.append((a.recv_ns, encode_frame(f)))
+    assert decode_frame(rows[-1][1]).marker_states[0] == MarkerState.LOST
+    cap = tmp_path / "held.pcapng"
+    write_capture(cap, [rows], port)
+    rd = asyncio.run(asyncio.wait_for(_replay(cap, port), 120))
+    assert rd.state.decisions == [] and rd.servo.results == []
+    assert rd.policy.counters.untrusted >= len(rows) - onset
+    assert rd.state.steps == len(rows)  # the model stepped on every frame

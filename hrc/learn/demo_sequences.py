@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from hrc.demos.features import intent_features
-from hrc.demos.format import Demonstration, read_demos
+from hrc.demos.format import COL_FLAGS, Demonstration, read_demos
 from hrc.errors import ConfigError
 from hrc.learn.sequences import LabelledSequence, split_at_gaps
+from hrc.robot.intent.trust import frame_trusted
 
 
 def demo_name(demo: Demonstration, index: int) -> str:
@@ -32,7 +33,12 @@ def demo_sequence(demo: Demonstration, name: str) -> LabelledSequence:
             source=str(demo.path or name),
         )
     t_s = demo.t_glove_ns.astype(np.float64) * 1e-9
-    return LabelledSequence(name, intent_features(demo), tuple(demo.labels), t_s)
+    flags = demo.human[:, COL_FLAGS].astype(np.int64)
+    states = demo.marker_states
+    trusted = np.array(
+        [frame_trusted(int(f), s) for f, s in zip(flags, states, strict=True)], dtype=bool
+    )
+    return LabelledSequence(name, intent_features(demo), tuple(demo.labels), t_s, trusted)
 
 
 def load_sequences(

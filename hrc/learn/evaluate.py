@@ -107,7 +107,7 @@ def evaluate(
             x = features.build(row[:N_POSITIONS], row[N_POSITIONS:DT_INDEX], round(t * 1e9))
             probs = model.step(x)
             pred[k] = int(np.argmax(probs))
-            d = policy.feed(t, probs)
+            d = policy.feed(t, probs, trusted=seq.trusted is None or bool(seq.trusted[k]))
             if d is not None:
                 fired.append((d.t_s, d.gesture))
         confusion += confusion_matrix(truth, pred, n_cls)

@@ -38,6 +38,9 @@ class LabelledSequence:
     features: FloatArray
     labels: tuple[str, ...]
     t_s: npt.NDArray[np.float64]
+    #: Per row: may this frame's hand data start a response (``hrc.robot.intent.trust``);
+    #: None = every row.
+    trusted: npt.NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         t = len(self.labels)
@@ -104,7 +107,10 @@ def split_at_gaps(seq: LabelledSequence, max_gap_s: float) -> list[LabelledSeque
         feats = seq.features[a:b].copy()
         feats[0, DT_INDEX] = 0.0
         name = seq.name if len(bounds) == 2 else f"{seq.name}#{k}"
-        out.append(LabelledSequence(name, feats, seq.labels[a:b], seq.t_s[a:b].copy()))
+        trusted = None if seq.trusted is None else seq.trusted[a:b].copy()
+        out.append(
+            LabelledSequence(name, feats, seq.labels[a:b], seq.t_s[a:b].copy(), trusted)
+        )
     return out
 
 

@@ -40,6 +40,7 @@ from hrc.robot.intent.decision import Decision
 from hrc.robot.intent.features import FeatureBuilder
 from hrc.robot.intent.gep_decoder import make_decoder
 from hrc.robot.intent.onnx_model import IntentModel
+from hrc.robot.intent.trust import frame_trusted
 from hrc.robot.promp import ProMP, load
 from hrc.robot.receiver import AcceptedFrame, FrameReceiver
 from hrc.robot.servo.loop import RunResult
@@ -224,8 +225,12 @@ class RobotDaemon:
         x = self.features.from_frame(acc.frame)
         probs = self.model.step(x)
         self.state.steps += 1
+        f = acc.frame
         decision = self.policy.feed(
-            acc.frame.t_glove_ns / 1e9, probs, response_running=self._busy()
+            f.t_glove_ns / 1e9,
+            probs,
+            response_running=self._busy(),
+            trusted=frame_trusted(f.flags, f.marker_states),
         )
         self.explainer.observe(probs, acc.frame.pressures, self.policy)
         if self.dashboard is not None:

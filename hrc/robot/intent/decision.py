@@ -71,6 +71,8 @@ class DecisionCounters:
     gaps: int = 0
     suppressed_running: int = 0
     suppressed_refractory: int = 0
+    #: Steps on held or missing hand data (no trigger; the hold restarts).
+    untrusted: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return dataclasses.asdict(self)
@@ -115,8 +117,11 @@ class DecisionPolicy:
         probs: Sequence[float] | npt.NDArray[np.floating],
         *,
         response_running: bool = False,
+        trusted: bool = True,
     ) -> Decision | None:
-        """One step; a ``Decision`` when a gesture triggers, else None."""
+        """One step; a ``Decision`` when a gesture triggers, else None. An untrusted
+        step (held or missing hand data, ``hrc.robot.intent.trust``) never triggers
+        and restarts the hold."""
         cfg = self.config
         if len(probs) != len(cfg.classes):
             raise ValueError(f"got {len(probs)} probabilities for {len(cfg.classes)} classes")
@@ -125,6 +130,10 @@ class DecisionPolicy:
         if last is not None and not (0.0 <= t_s - last <= cfg.max_gap_s):
             self.counters.gaps += 1
             self._candidate = -1
+        if not trusted:
+            self.counters.untrusted += 1
+            self._candidate = -1
+            return None
 
         best, best_p = -1, cfg.threshold
         for k in range(len(cfg.classes)):

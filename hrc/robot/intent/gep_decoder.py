@@ -75,6 +75,7 @@ class IntentDecoder(Protocol):
         probs: Sequence[float] | npt.NDArray[np.floating],
         *,
         response_running: bool = False,
+        trusted: bool = True,
     ) -> Decision | None: ...
 
 
@@ -248,8 +249,10 @@ class GepDecoder:
         probs: Sequence[float] | npt.NDArray[np.floating],
         *,
         response_running: bool = False,
+        trusted: bool = True,
     ) -> Decision | None:
-        """One step; a ``Decision`` when a gesture commits, else None."""
+        """One step; a ``Decision`` when a gesture commits, else None. The parse
+        follows untrusted steps too, but they never commit (``hrc.robot.intent.trust``)."""
         cfg = self.config
         if len(probs) != len(cfg.classes):
             raise ValueError(f"got {len(probs)} probabilities for {len(cfg.classes)} classes")
@@ -269,6 +272,10 @@ class GepDecoder:
         q = self._grammar_posterior()
         self.state, self.posterior = state, tuple(float(v) for v in q)
         self._track_rest(t_s, q)
+        if not trusted:
+            self.counters.untrusted += 1
+            self._candidate = -1
+            return None
 
         best, best_q = -1, cfg.commit_prob
         for k in range(len(cfg.classes)):
