@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from hrc.robot.arm.sim import C23_JOINT_LIMIT, C24_SPEED_LIMIT, SimArm
 
@@ -68,3 +69,10 @@ def test_save_npz(tmp_path: Path):
         assert d["servo_t_ns"].shape == (5,)
         assert d["servo_ok"].all()
         assert d["gripper_pos"].tolist() == [10.0]
+
+
+def test_the_record_can_be_bounded():
+    arm = SimArm(max_records=3)
+    for k in range(10):
+        arm.servo_j([0.001 * k] * 6)
+    assert len(arm.commands) == 3 and arm.commands[-1].values[0] == pytest.approx(0.009)

@@ -15,10 +15,13 @@ from hrc.robot.arm.xarm import XArm, XArmSettings
 from hrc.robot.config import ArmConfig, SimArmConfig
 from hrc.xarm.sdk_ports import XArmPorts
 
+SIM_RECORDS = 10_000  # ~40 s of commands
+
 
 def arm_factory(cfg: ArmConfig) -> Callable[[], Arm]:
     if isinstance(cfg, SimArmConfig):
-        return SimArm
+        # In the servo process nobody reads the record: keep it bounded.
+        return functools.partial(SimArm, max_records=SIM_RECORDS)
     ports = None
     if any((cfg.control_port, cfg.report_port, cfg.report_real_port, cfg.report_normal_port)):
         std = XArmPorts()

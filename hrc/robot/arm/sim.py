@@ -9,6 +9,7 @@ until ``clean_error``.
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +35,7 @@ class Command:
 
 
 class SimArm(Arm):
-    """Kinematic arm with optional command latency and a record of every command."""
+    """Kinematic arm with optional command latency and a record of its commands."""
 
     def __init__(
         self,
@@ -45,6 +46,7 @@ class SimArm(Arm):
         period_ns: int = 4_000_000,
         speed_margin: float = 1.05,
         clock: Callable[[], int] = time.monotonic_ns,
+        max_records: int | None = None,
     ) -> None:
         self.limits = limits or JointLimits()
         start = np.zeros(N_JOINTS + 1) if q0 is None else np.asarray(q0, dtype=np.float64)
@@ -57,7 +59,8 @@ class SimArm(Arm):
         self._clock = clock
         self._code = 0
         self._errors: list[ArmFault] = []
-        self.commands: list[Command] = []
+        # Every command, or the newest ``max_records`` (a daemon runs for days).
+        self.commands: deque[Command] = deque(maxlen=max_records)
         self.connected = False
         self.stopped = False
 
