@@ -36,6 +36,7 @@ def _range(text: str) -> tuple[float, float]:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
+    from hrc.cli.progress import CountProgress  # noqa: PLC0415
     from hrc.demos.synth import SynthOptions, synth_demos  # noqa: PLC0415
 
     opts = SynthOptions(stand_s=args.stand_s) if args.stand_s else SynthOptions()
@@ -46,6 +47,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         args.seed,
         options=opts,
         label_truth=args.label_truth,
+        on_demo=None if args.quiet else CountProgress("synth-demos"),
     )
     for p in paths:
         print(p)
@@ -300,6 +302,7 @@ def register(sub: Any, bench: Any) -> None:
         action="store_true",
         help="also write the true labels.csv (TEST ONLY: a recording has no labels)",
     )
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     s.set_defaults(func=_cmd_synth)
 
     lab = sub.add_parser("label", help="write labels.csv: the gesture's rows, stand elsewhere")

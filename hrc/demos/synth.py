@@ -28,7 +28,7 @@ from __future__ import annotations
 import heapq
 import math
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -455,8 +455,10 @@ def synth_demos(
     *,
     options: SynthOptions | None = None,
     label_truth: bool = False,
+    on_demo: Callable[[int, int, Path], None] | None = None,
 ) -> list[Path]:
-    """Write ``per_gesture`` demos of each gesture under ``out`` as ``<gesture>_<NNN>/``.
+    """Write ``per_gesture`` demos of each gesture under ``out`` as ``<gesture>_<NNN>/``;
+    ``on_demo(done, total, path)`` after each (progress).
 
     Deterministic in ``seed``: demo ``i`` of a gesture is the same whatever else
     is generated. ``label_truth`` also writes the true labels.csv (tests only: a
@@ -473,4 +475,6 @@ def synth_demos(
             s = synth_demo(g, i, seed, options)
             demo = s.demo.with_labels(s.truth) if label_truth else s.demo
             paths.append(write_demo(Path(out) / demo_name(g, i), demo))
+            if on_demo is not None:
+                on_demo(len(paths), len(gestures) * per_gesture, paths[-1])
     return paths
