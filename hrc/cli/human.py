@@ -89,14 +89,20 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
 
 def _cmd_status(args: argparse.Namespace) -> int:
     from hrc.human.status_client import query_status  # noqa: PLC0415
+    from hrc.security import client_trailer, key_file_trailer  # noqa: PLC0415
+    from hrc.wire import CRC32  # noqa: PLC0415
 
     host, port = args.host, args.port
+    trailer = key_file_trailer(args.key) if args.key else CRC32
     if args.config:
         from hrc.human.config import load_human_config  # noqa: PLC0415
         from hrc.human.status_client import status_address  # noqa: PLC0415
 
-        host, port = status_address(load_human_config(args.config).network)
-    st = asyncio.run(query_status(host, port, timeout_s=args.timeout))
+        cfg = load_human_config(args.config)
+        host, port = status_address(cfg.network)
+        if not args.key:
+            trailer = client_trailer(cfg.security)  # the daemon's key: it drops CRC requests
+    st = asyncio.run(query_status(host, port, timeout_s=args.timeout, trailer=trailer))
     print_json({"uptime_s": st.uptime_s, **st.counters})
     return 0
 
@@ -183,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--config", help="read the daemon's address from its configuration")
     st.add_argument("--host", default="127.0.0.1")
     st.add_argument("--port", type=int, default=47700)
+    st.add_argument(
+        "--key", metavar="FILE", help="the daemon's key file (default: its config's key_file)"
+    )
     st.add_argument("--timeout", type=float, default=1.0)
     st.set_defaults(func=_cmd_status)
 

@@ -64,22 +64,30 @@ def status_address(bind_host: str, bind_port: int) -> tuple[str, int]:
 
 def _cmd_status(args: argparse.Namespace) -> int:
     from hrc.human.status_client import query_status  # noqa: PLC0415
+    from hrc.security import client_trailer, key_file_trailer  # noqa: PLC0415
+    from hrc.wire import CRC32, Trailer  # noqa: PLC0415
 
     host, port = args.host, args.port
-    if args.config and port is None:
-        net = _load(args.config).network
-        try:
-            host, port = status_address(net.bind_host, net.bind_port)
-        except ConfigError as exc:
-            raise ConfigError(exc.problem, source=args.config, key=exc.key) from None
+    trailer: Trailer = key_file_trailer(args.key) if args.key else CRC32
+    if args.config:
+        cfg = _load(args.config)
+        if not args.key:
+            trailer = client_trailer(cfg.security)  # the daemon's key: it drops CRC requests
+        if port is None:
+            net = cfg.network
+            try:
+                host, port = status_address(net.bind_host, net.bind_port)
+            except ConfigError as exc:
+                raise ConfigError(exc.problem, source=args.config, key=exc.key) from None
     if port is None:
         raise ConfigError("give --config FILE or --port N (the robot daemon's UDP port)")
     try:
-        st = asyncio.run(query_status(host, port, timeout_s=args.timeout))
+        st = asyncio.run(query_status(host, port, timeout_s=args.timeout, trailer=trailer))
     except TransportError:
         raise TransportError(
             f"no status from {host}:{port} within {args.timeout:g} s (is hrc-robot running"
-            " there, and is this host loopback or its network.human_host?)"
+            " there, is this host loopback or its network.human_host, and does this"
+            " client use the daemon's key?)"
         ) from None
     print_json({"uptime_s": st.uptime_s, **st.counters})
     return 0
@@ -106,6 +114,9 @@ def register(sub: Any, bench: Any) -> None:
     st.add_argument("--config", help="read the daemon's address from its configuration")
     st.add_argument("--host", default="127.0.0.1")
     st.add_argument("--port", type=int, help="the daemon's UDP port (network.bind_port)")
+    st.add_argument(
+        "--key", metavar="FILE", help="the daemon's key file (default: its config's key_file)"
+    )
     st.add_argument("--timeout", type=float, default=1.0)
     st.set_defaults(func=_cmd_status)
 

@@ -4,7 +4,10 @@ One CONTROL ``status_request`` from an ephemeral UDP socket of the target's
 address family, resent every ``resend_s`` until a ``status`` arrives from that
 very address or ``timeout_s`` passes. The socket is connected, so the kernel
 drops datagrams from other peers and an ICMP "port unreachable" (nothing
-listening) fails at once instead of waiting out the timeout.
+listening) fails at once instead of waiting out the timeout. With a key
+(``[security] key_file``) the request and the answer carry the keyed MAC: pass
+the daemon's trailer (``hrc.security.client_trailer``), or the daemon drops the
+request unanswered.
 """
 
 from __future__ import annotations
@@ -17,7 +20,15 @@ from typing import Any
 
 from hrc.errors import DecodeError, TransportError
 from hrc.human.config import NetworkConfig
-from hrc.wire import ControlDatagram, Status, StatusRequest, decode_datagram, encode_control
+from hrc.wire import (
+    CRC32,
+    ControlDatagram,
+    Status,
+    StatusRequest,
+    Trailer,
+    decode_datagram,
+    encode_control,
+)
 
 
 def status_address(network: NetworkConfig) -> tuple[str, int]:
@@ -36,15 +47,18 @@ def _same_peer(a: tuple[Any, ...], b: tuple[Any, ...]) -> bool:
 
 
 class _StatusProtocol(asyncio.DatagramProtocol):
-    def __init__(self, peer: tuple[Any, ...], result: asyncio.Future[Status]) -> None:
+    def __init__(
+        self, peer: tuple[Any, ...], result: asyncio.Future[Status], trailer: Trailer
+    ) -> None:
         self.peer = peer
         self.result = result
+        self.trailer = trailer
 
     def datagram_received(self, data: bytes, addr: tuple[Any, ...]) -> None:
         if self.result.done() or not _same_peer(addr, self.peer):
             return
         try:
-            dgram = decode_datagram(data)
+            dgram = decode_datagram(data, self.trailer)
         except DecodeError:
             return  # a corrupt or foreign datagram: keep waiting for a good one
         if isinstance(dgram, ControlDatagram) and isinstance(dgram.message, Status):
@@ -58,9 +72,18 @@ class _StatusProtocol(asyncio.DatagramProtocol):
 
 
 async def query_status(
-    host: str, port: int, *, timeout_s: float = 1.0, resend_s: float = 0.25
+    host: str,
+    port: int,
+    *,
+    timeout_s: float = 1.0,
+    resend_s: float = 0.25,
+    trailer: Trailer = CRC32,
 ) -> Status:
-    """The daemon's ``Status``; raises ``TransportError`` on timeout or a socket error."""
+    """The daemon's ``Status``; raises ``TransportError`` on timeout or a socket error.
+
+    ``trailer`` seals the request and verifies the answer: the daemon's own
+    (a ``MacTrailer`` with its key), CRC-32 only for an insecure daemon.
+    """
     loop = asyncio.get_running_loop()
     try:
         infos = await loop.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
@@ -73,7 +96,7 @@ async def query_status(
     result: asyncio.Future[Status] = loop.create_future()
     try:
         transport, _ = await loop.create_datagram_endpoint(
-            lambda: _StatusProtocol(peer, result), remote_addr=peer, family=family
+            lambda: _StatusProtocol(peer, result, trailer), remote_addr=peer, family=family
         )
     except OSError as exc:
         raise TransportError(f"cannot open a UDP socket to {host}:{port}: {exc}") from exc
@@ -83,7 +106,8 @@ async def query_status(
         async with asyncio.timeout(timeout_s):
             seq = 0
             while True:
-                transport.sendto(encode_control(ControlDatagram(session_id, seq, StatusRequest())))
+                request = ControlDatagram(session_id, seq, StatusRequest())
+                transport.sendto(encode_control(request, trailer))
                 done, _ = await asyncio.wait({result}, timeout=resend_s)
                 if done:
                     return result.result()
@@ -91,7 +115,7 @@ async def query_status(
     except TimeoutError:
         raise TransportError(
             f"no status from {host}:{port} within {timeout_s:g} s (is hrc-human running,"
-            " and is this host in network.allow?)"
+            " is this host in network.allow, and does this client use the daemon's key?)"
         ) from None
     finally:
         transport.close()

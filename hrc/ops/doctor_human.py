@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import asyncio
 
-from hrc.errors import TransportError
+from hrc.errors import ConfigError, TransportError
 from hrc.glove.config import BleLinkConfig, SerialLinkConfig
 from hrc.human.config import HumanConfig, SimGloveConfig
 from hrc.human.status_client import query_status, status_address
@@ -21,6 +21,8 @@ from hrc.ops.doctor import (
     check_serial_device,
     check_vicon_sdk,
 )
+from hrc.security import client_trailer
+from hrc.wire import CRC32, Trailer
 
 
 def glove_check(cfg: HumanConfig) -> Check:
@@ -47,9 +49,11 @@ def glove_check(cfg: HumanConfig) -> Check:
     return Check("glove device", Level.OK, f"glove.kind = {g.kind!r}")
 
 
-async def _status(name: str, host: str, port: int, fix: str, timeout_s: float) -> Check:
+async def _status(
+    name: str, host: str, port: int, fix: str, timeout_s: float, *, trailer: Trailer
+) -> Check:
     try:
-        st = await query_status(host, port, timeout_s=timeout_s)
+        st = await query_status(host, port, timeout_s=timeout_s, trailer=trailer)
     except TransportError as exc:
         return Check(name, Level.FAIL, str(exc), fix)
     keys = ("glove_rate_hz", "subscribers", "frames", "fault")
@@ -68,6 +72,11 @@ def human_checks(
         check_cpu_governor(),
     ]
     host, port = status_address(cfg.network)
+    try:
+        trailer = client_trailer(cfg.security)
+    except ConfigError as exc:
+        out.append(Check("key file", Level.FAIL, str(exc), "run doctor as the daemon's user"))
+        trailer = CRC32  # still check the rest; a keyed daemon will not answer
 
     async def ask() -> list[Check]:
         got = [
@@ -77,6 +86,7 @@ def human_checks(
                 port,
                 "systemctl start hrc-human (journalctl -u hrc-human for why it stopped)",
                 timeout_s,
+                trailer=trailer,
             )
         ]
         if got[0].level is not Level.OK:
@@ -92,6 +102,7 @@ def human_checks(
                     f"start hrc-robot on {peer[0]}; it answers status from"
                     " loopback and its network.human_host only",
                     timeout_s,
+                    trailer=trailer,
                 )
             )
         return got

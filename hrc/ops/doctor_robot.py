@@ -14,7 +14,7 @@ import threading
 
 import numpy as np
 
-from hrc.errors import TransportError
+from hrc.errors import ConfigError, TransportError
 from hrc.human.status_client import query_status
 from hrc.ops.doctor import (
     Check,
@@ -33,6 +33,8 @@ from hrc.robot.servo.limits import JointLimits
 from hrc.robot.servo.loop import ServoLoop
 from hrc.robot.servo.process import ServoProcessConfig
 from hrc.robot.servo.stats import MISS_NS, ServoStats
+from hrc.security import client_trailer
+from hrc.wire import CRC32, Trailer
 
 #: Round trips to the human daemon above this are worth fixing (FRAMEs arrive at 87 Hz).
 RTT_WARN_NS = 2_000_000
@@ -93,14 +95,16 @@ def servo_check(m: dict[str, float], *, realtime: bool) -> Check:
     return Check(name, Level.OK, found)
 
 
-async def human_checks(host: str, port: int, *, timeout_s: float = 1.0) -> list[Check]:
-    """The human daemon answers status, and its clock over pings."""
+async def human_checks(
+    host: str, port: int, *, timeout_s: float = 1.0, trailer: Trailer = CRC32
+) -> list[Check]:
+    """The human daemon answers status, and its clock over pings (sealed with ``trailer``)."""
     fix = (
         f"start hrc-human on {host} (systemctl start hrc-human), add this host to its"
         f" network.allow, and let UDP {port} through the firewall"
     )
     try:
-        st = await query_status(host, port, timeout_s=timeout_s)
+        st = await query_status(host, port, timeout_s=timeout_s, trailer=trailer)
     except TransportError as exc:
         return [Check("human daemon", Level.FAIL, str(exc), fix)]
     c = st.counters
@@ -110,7 +114,7 @@ async def human_checks(host: str, port: int, *, timeout_s: float = 1.0) -> list[
     )
     out = [Check("human daemon", Level.OK, found)]
     try:
-        samples = await ping(host, port, timeout_s=timeout_s)
+        samples = await ping(host, port, timeout_s=timeout_s, trailer=trailer)
     except TransportError as exc:
         out.append(Check("clock offset", Level.FAIL, str(exc), fix))
         return out
@@ -182,7 +186,14 @@ def robot_checks(cfg: RobotConfig, *, seconds: float = 3.0, timeout_s: float = 1
         )
     out.append(arm_check(cfg, timeout_s=timeout_s))
     net = cfg.network
-    out += asyncio.run(human_checks(net.human_host, net.human_port, timeout_s=timeout_s))
+    try:
+        trailer = client_trailer(cfg.security)
+    except ConfigError as exc:
+        out.append(Check("key file", Level.FAIL, str(exc), "run doctor as the daemon's user"))
+        trailer = CRC32  # still check the rest; the human daemon will not answer
+    out += asyncio.run(
+        human_checks(net.human_host, net.human_port, timeout_s=timeout_s, trailer=trailer)
+    )
     out.append(check_ntp())
     return out
 

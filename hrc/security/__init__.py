@@ -10,7 +10,14 @@ the wire format.
 from __future__ import annotations
 
 from hrc.security.config import SecurityConfig
-from hrc.security.context import INSECURE_WARNING, InsecureNag, Security, load_security
+from hrc.security.context import (
+    INSECURE_WARNING,
+    InsecureNag,
+    Security,
+    client_trailer,
+    key_file_trailer,
+    load_security,
+)
 from hrc.security.keyfile import KeyMaterial, generate_key_file, read_key_file
 from hrc.security.replay import ReplayGuard, ReplayWindow
 
@@ -22,7 +29,9 @@ __all__ = [
     "ReplayWindow",
     "Security",
     "SecurityConfig",
+    "client_trailer",
     "generate_key_file",
+    "key_file_trailer",
     "load_security",
     "read_key_file",
 ]

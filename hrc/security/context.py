@@ -125,6 +125,21 @@ def keys_of(cfg: SecurityConfig, read: Callable[[str], KeyMaterial] = read_key_f
     return MacTrailer(keys, current.key_id)
 
 
+def client_trailer(cfg: SecurityConfig) -> Trailer:
+    """The trailer a local tool (status, doctor pings) talks to a daemon with.
+
+    The daemon's own keys when its configuration names a key file (a file this
+    user cannot read is a ``ConfigError`` naming it: run the tool as the
+    daemon's user); CRC-32 for an insecure daemon. No replay guard, no nag.
+    """
+    return keys_of(cfg) if cfg.key_file else CRC32
+
+
+def key_file_trailer(path: str) -> Trailer:
+    """The trailer for a tool's ``--key FILE`` (checked like the daemons' key files)."""
+    return keys_of(SecurityConfig(key_file=path))
+
+
 def load_security(cfg: SecurityConfig, *, now_s: float | None = None) -> Security:
     """The run-time security of a daemon; logs the insecure warning at once if insecure."""
     if not cfg.key_file:
@@ -152,7 +167,9 @@ __all__ = [
     "NAG_INTERVAL_S",
     "InsecureNag",
     "Security",
+    "client_trailer",
     "insecure_security",
+    "key_file_trailer",
     "keys_of",
     "load_security",
     "require_explicit",
