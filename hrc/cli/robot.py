@@ -23,29 +23,47 @@ from hrc.cli import (
 from hrc.cli.common import base_parser, print_json, run_main
 from hrc.errors import DecodeError
 from hrc.taps.config import add_tap_arguments, apply_tap_arguments
+from hrc.wire.trailer import Trailer
+
+_KEY_HELP = (
+    "verify MAC datagrams with this key file; without it they are decoded and"
+    ' marked "check": "unverified"'
+)
 
 
-def datagram_json(data: bytes) -> dict[str, Any]:
-    from hrc.wire import ControlDatagram, decode_datagram  # noqa: PLC0415
+def datagram_json(data: bytes, key: Trailer | None = None) -> dict[str, Any]:
+    """One datagram as JSON; ``check`` says ``crc32``, ``mac`` (verified with ``key``)
+    or ``unverified`` (a MAC trailer and no key: decoded, sender not authenticated)."""
+    from hrc.wire import ControlDatagram, TrailerKind  # noqa: PLC0415
     from hrc.wire.jsonform import control_json, frame_json  # noqa: PLC0415
+    from hrc.wire.observe import decode_observed  # noqa: PLC0415
 
     try:
-        d = decode_datagram(data)
+        seen = decode_observed(data, key)
     except DecodeError as exc:
         return {"valid": False, "reason": exc.reason, "detail": exc.detail, "size": len(data)}
+    d, kind = seen.datagram, TrailerKind(data[5])
     if isinstance(d, ControlDatagram):
-        out = control_json(d, data, "", canonical=True)
+        out = control_json(d, data, "", canonical=True, trailer_kind=kind)
     else:
-        out = frame_json(d, data, "")
+        out = frame_json(d, data, "", kind)
     for k in ("description", "canonical"):
         out.pop(k, None)
+    out["check"] = str(seen.check)
     return out
+
+
+def _key_arg(args: argparse.Namespace) -> Trailer | None:
+    from hrc.security import key_file_trailer  # noqa: PLC0415
+
+    return key_file_trailer(args.key) if args.key else None
 
 
 def _cmd_decode_udp(args: argparse.Namespace) -> int:
     from hrc.capture import LINKTYPE_RAW, open_capture  # noqa: PLC0415
     from hrc.capture.ipv4 import parse_udp  # noqa: PLC0415
 
+    key = _key_arg(args)
     for rec in open_capture(args.capture):
         if rec.linktype != LINKTYPE_RAW:
             continue
@@ -57,20 +75,27 @@ def _cmd_decode_udp(args: argparse.Namespace) -> int:
             continue
         print_json(
             {"t": rec.t, "src": f"{pkt.src}:{pkt.sport}", "dst": f"{pkt.dst}:{pkt.dport}"}
-            | datagram_json(pkt.payload)
+            | datagram_json(pkt.payload, key)
         )
     return 0
 
 
 class _Printer(asyncio.DatagramProtocol):
+    def __init__(self, key: Trailer | None) -> None:
+        self.key = key
+
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        print_json({"src": f"{addr[0]}:{addr[1]}"} | datagram_json(data))
+        print_json({"src": f"{addr[0]}:{addr[1]}"} | datagram_json(data, self.key))
         sys.stdout.flush()
 
 
-async def _listen(host: str, port: int, seconds: float | None) -> None:
+async def _listen(
+    host: str, port: int, seconds: float | None, key: Trailer | None = None
+) -> None:
     loop = asyncio.get_running_loop()
-    transport, _ = await loop.create_datagram_endpoint(_Printer, local_addr=(host, port))
+    transport, _ = await loop.create_datagram_endpoint(
+        lambda: _Printer(key), local_addr=(host, port)
+    )
     try:
         await asyncio.sleep(seconds if seconds is not None else float("inf"))
     finally:
@@ -78,7 +103,7 @@ async def _listen(host: str, port: int, seconds: float | None) -> None:
 
 
 def _cmd_listen(args: argparse.Namespace) -> int:
-    asyncio.run(_listen(args.host, args.port, args.seconds))
+    asyncio.run(_listen(args.host, args.port, args.seconds, _key_arg(args)))
     return 0
 
 
@@ -160,11 +185,13 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("decode-udp", help="decode hrc datagrams in a pcap/pcapng to JSON lines")
     d.add_argument("capture", help="capture with IPv4/UDP records (link type 101)")
     d.add_argument("--port", type=int, default=0, help="only datagrams to or from this port")
+    d.add_argument("--key", metavar="FILE", help=_KEY_HELP)
     d.set_defaults(func=_cmd_decode_udp)
     listen = sub.add_parser("listen", help="print every hrc datagram received on a UDP port")
     listen.add_argument("--host", default="127.0.0.1")
     listen.add_argument("--port", type=int, required=True)
     listen.add_argument("--seconds", type=float, help="stop after this long")
+    listen.add_argument("--key", metavar="FILE", help=_KEY_HELP)
     listen.set_defaults(func=_cmd_listen)
     b = sub.add_parser("bench", help="benchmarks (measured against baselines in the same run)")
     bsub = b.add_subparsers(dest="bench", required=True)

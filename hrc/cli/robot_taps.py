@@ -17,10 +17,19 @@ def _cmd_capture_to_mcap(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.exists() and not args.force:
         raise ConfigError("exists: never overwritten without --force", source=str(out))
-    counts = capture_to_mcap(args.capture, out)
+    from hrc.security import key_file_trailer  # noqa: PLC0415
+
+    key = key_file_trailer(args.key) if args.key else None
+    counts = capture_to_mcap(args.capture, out, key)
     topics = {k: v for k, v in sorted(counts.items()) if k.startswith("/")}
     other = {k: v for k, v in sorted(counts.items()) if not k.startswith("/")}
     print(f"{out}: " + ", ".join(f"{k} {v}" for k, v in topics.items()))
+    if counts["unverified"]:
+        print(
+            f"  {counts['unverified']} MAC datagrams decoded UNVERIFIED (no --key):"
+            " their sender is not authenticated",
+            file=sys.stderr,
+        )
     if other:
         print("  " + ", ".join(f"{k} {v}" for k, v in other.items()), file=sys.stderr)
     return 0
@@ -35,4 +44,9 @@ def register(sub: Any, bench: Any) -> None:
     c.add_argument("capture", help="pcap/pcapng session capture (hrc-human run --capture)")
     c.add_argument("-o", "--output", required=True, help="the .mcap file to write")
     c.add_argument("--force", action="store_true", help="overwrite an existing output")
+    c.add_argument(
+        "--key",
+        metavar="FILE",
+        help="verify MAC datagrams with this key file (without: decoded, marked unverified)",
+    )
     c.set_defaults(func=_cmd_capture_to_mcap)

@@ -6,6 +6,11 @@ the daemon runs its real path: socket, validation, one LSTM step per FRAME,
 the decision policy, the servo process. What the robot daemon sends back
 (subscriptions, pings) is received and counted, never answered: a capture
 cannot answer.
+
+FRAMEs sealed with a MAC are replayed too: verified when a ``key`` is given
+(a forged one is skipped and counted), else sent unverified (counted
+``unverified``) -- the robot daemon checks them itself, which is how a
+forged capture is tested against it.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ from hrc.capture import LINKTYPE_RAW, CaptureRecord, open_capture
 from hrc.capture.ipv4 import parse_udp
 from hrc.capture.replay import areplay
 from hrc.errors import DecodeError, HrcError, TransportError
-from hrc.wire import FrameDatagram, decode_datagram
+from hrc.wire import FrameDatagram, Trailer
+from hrc.wire.observe import Check, decode_observed
 
 
 @dataclass
@@ -27,13 +33,22 @@ class ReplayStats:
     frames: int = 0
     skipped: int = 0  # records that are not FRAMEs from the human daemon
     received: int = 0  # datagrams the robot daemon sent to the "human daemon"
+    unverified: int = 0  # MAC FRAMEs replayed without a key to check them
+    bad_trailer: int = 0  # MAC FRAMEs a given key rejected (not replayed)
 
 
 def capture_frames(
-    path: str | os.PathLike[str], human_port: int | None = None
+    path: str | os.PathLike[str],
+    human_port: int | None = None,
+    *,
+    key: Trailer | None = None,
+    stats: ReplayStats | None = None,
 ) -> Iterator[tuple[CaptureRecord, bytes]]:
     """(record, FRAME datagram) for each FRAME the human daemon sent in ``path``;
-    ``human_port`` None = the source port of the first FRAME."""
+    ``human_port`` None = the source port of the first FRAME. CRC-32 and MAC
+    FRAMEs both count; ``key`` verifies MAC ones; ``stats`` counts what was
+    unverified or rejected."""
+    st = stats if stats is not None else ReplayStats()
     port = human_port
     with open_capture(path) as reader:
         for rec in reader:
@@ -41,14 +56,23 @@ def capture_frames(
                 continue
             try:
                 pkt = parse_udp(rec.data)
-                dgram = decode_datagram(pkt.payload)
-            except (ValueError, DecodeError):
+                seen = decode_observed(pkt.payload, key)
+            except DecodeError as exc:
+                if exc.reason in {"bad_trailer", "unknown_key"} and key is not None:
+                    st.bad_trailer += 1
+                else:
+                    st.skipped += 1
                 continue
-            if not isinstance(dgram, FrameDatagram):
+            except ValueError:
+                st.skipped += 1
+                continue
+            if not isinstance(seen.datagram, FrameDatagram):
                 continue
             if port is None:
                 port = pkt.sport
             if pkt.sport == port:
+                if seen.check is Check.UNVERIFIED:
+                    st.unverified += 1
                 yield rec, pkt.payload
 
 
@@ -68,6 +92,7 @@ async def replay_frames(
     human_port: int | None = None,
     realtime: bool = True,
     speed: float = 1.0,
+    key: Trailer | None = None,
 ) -> ReplayStats:
     """Send the capture's FRAMEs from ``bind`` (the address the robot daemon
     expects its human daemon at) to ``robot``."""
@@ -79,7 +104,7 @@ async def replay_frames(
         raise TransportError(f"cannot bind {bind[0]}:{bind[1]}: {exc.strerror or exc}") from exc
     payloads: dict[int, bytes] = {}
     records: list[CaptureRecord] = []
-    for i, (rec, payload) in enumerate(capture_frames(path, human_port)):
+    for i, (rec, payload) in enumerate(capture_frames(path, human_port, key=key, stats=stats)):
         records.append(CaptureRecord(rec.t_ns, rec.linktype, i.to_bytes(8, "little")))
         payloads[i] = payload
     if not records:

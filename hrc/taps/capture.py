@@ -7,7 +7,10 @@ is a ``/hrc/glove`` message; mocap records (148) are ``/hrc/mocap``; IPv4/UDP
 datagrams (101) are decoded: FRAMEs on ``/hrc/frame``, CONTROL on
 ``/hrc/control``, and an explanation CONTROL also on ``/hrc/explanation`` (and
 ``/hrc/decision`` for its decision events). Times are the capture's (Unix ns).
-What cannot be decoded is counted per reason, never fatal.
+What cannot be decoded is counted per reason, never fatal. MAC-trailed
+datagrams are verified with ``key`` when given (a forged one is counted
+``invalid_bad_trailer``), else decoded without verifying and counted
+``unverified``.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from hrc.mocap.sample import MocapSample
 from hrc.taps.base import TapContext
 from hrc.taps.mcap import McapLog
 from hrc.taps.records import AXES, clean, decision_message, finite, frame_message
-from hrc.wire import ControlDatagram, Explanation, FrameDatagram, MarkerState, decode_datagram
+from hrc.wire import ControlDatagram, Explanation, FrameDatagram, MarkerState, Trailer
+from hrc.wire.observe import Check, decode_observed
 
 
 def mocap_message(s: MocapSample) -> dict[str, Any]:
@@ -57,8 +61,13 @@ def _control_message(src: str, dst: str, d: ControlDatagram) -> dict[str, Any]:
     }
 
 
-def capture_to_mcap(capture: str | os.PathLike[str], out: str | os.PathLike[str]) -> Counter[str]:
-    """Write ``capture`` as an MCAP log at ``out``; the counts per topic and per defect."""
+def capture_to_mcap(
+    capture: str | os.PathLike[str], out: str | os.PathLike[str], key: Trailer | None = None
+) -> Counter[str]:
+    """Write ``capture`` as an MCAP log at ``out``; the counts per topic and per defect.
+
+    ``key``: a ``MacTrailer`` to verify MAC datagrams with (``--key FILE``).
+    """
     counts: Counter[str] = Counter()
     ctx = TapContext(
         role="capture",
@@ -87,7 +96,7 @@ def capture_to_mcap(capture: str | os.PathLike[str], out: str | os.PathLike[str]
                         continue
                     log.write("/hrc/mocap", rec.t_ns, mocap_message(sample))
                 elif rec.linktype == LINKTYPE_RAW:
-                    _datagram(log, rec.t_ns, rec.data, counts)
+                    _datagram(log, rec.t_ns, rec.data, counts, key)
                 else:
                     counts["other_linktype"] += 1
         finally:
@@ -97,13 +106,20 @@ def capture_to_mcap(capture: str | os.PathLike[str], out: str | os.PathLike[str]
     return counts
 
 
-def _datagram(log: McapLog, t_ns: int, packet: bytes, counts: Counter[str]) -> None:
+def _datagram(
+    log: McapLog, t_ns: int, packet: bytes, counts: Counter[str], key: Trailer | None
+) -> None:
     try:
         pkt = parse_udp(packet)
-        d = decode_datagram(pkt.payload)
+        seen = decode_observed(pkt.payload, key)
     except DecodeError as exc:
         counts[f"invalid_{exc.reason}"] += 1
         return
+    if seen.check is Check.UNVERIFIED:
+        counts["unverified"] += 1  # MAC datagram, no key here: shown, not authenticated
+    elif seen.check is Check.MAC:
+        counts["mac_verified"] += 1
+    d = seen.datagram
     if isinstance(d, FrameDatagram):
         log.write("/hrc/frame", t_ns, frame_message(d))
         return

@@ -24,7 +24,8 @@ from hrc.fingers import FINGERS
 from hrc.taps.base import CommandEvent, DecisionEvent, TapContext, ThreadedTap, require
 from hrc.taps.config import TapsConfig
 from hrc.taps.records import AXES, JOINTS
-from hrc.wire import FrameFlags, MarkerState, decode_frame
+from hrc.wire import FrameDatagram, FrameFlags, MarkerState
+from hrc.wire.observe import decode_body
 
 #: The thesis glove firmware's rate; the measured rate is in status.
 GLOVE_RATE_HZ: Final[float] = 87.0
@@ -159,7 +160,9 @@ class LslTap(ThreadedTap):
     def handle(self, kind: str, t_ns: int, payload: Any) -> None:
         out = self.outlets
         if kind == "frame" and "glove" in out:
-            f = decode_frame(payload)
+            f = decode_body(payload)  # verified by the daemon already (CRC or MAC)
+            if not isinstance(f, FrameDatagram):
+                return
             out["glove"].push_sample(list(f.pressures), self.stamp(f.t_glove_ns))
             if f.flags & FrameFlags.MOCAP_NONE or f.mocap_frame == self._last_mocap:
                 return  # one sample per mocap frame, not per FRAME that repeats it

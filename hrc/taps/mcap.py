@@ -40,7 +40,8 @@ from hrc.taps.records import (
     row_stats,
     schema_bytes,
 )
-from hrc.wire import decode_frame
+from hrc.wire import FrameDatagram
+from hrc.wire.observe import decode_body
 
 PROFILE = ""  # JSON messages: no ROS profile
 
@@ -111,7 +112,10 @@ class McapLog:
     # -- the daemons' events, as messages --------------------------------------------
 
     def frame(self, t_ns: int, data: bytes) -> None:
-        self.write("/hrc/frame", t_ns, frame_message(decode_frame(data)))
+        # The daemon verified it (CRC or MAC) before the tap saw it: decode the body only.
+        frame = decode_body(data)
+        if isinstance(frame, FrameDatagram):
+            self.write("/hrc/frame", t_ns, frame_message(frame))
 
     def command(self, t_ns: int, ev: CommandEvent) -> None:
         summary: dict[str, Any] = {

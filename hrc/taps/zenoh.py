@@ -27,7 +27,8 @@ from hrc.errors import TransportError
 from hrc.taps.base import DecisionEvent, TapContext, ThreadedTap, as_mapping
 from hrc.taps.config import TapsConfig, check_endpoint
 from hrc.taps.records import decision_message, dumps
-from hrc.wire import decode_frame
+from hrc.wire import FrameDatagram
+from hrc.wire.observe import decode_body
 
 
 def session_config(
@@ -109,7 +110,9 @@ class ZenohTap(ThreadedTap):
         json_enc = zenoh.Encoding.APPLICATION_JSON
         who = f"{self.prefix}/{self.ctx.who}"
         if kind == "frame" and self.frames:
-            f = decode_frame(payload)  # only valid FRAMEs are republished
+            f = decode_body(payload)  # the daemon verified it; republished unchanged
+            if not isinstance(f, FrameDatagram):
+                return
             key = frame_key(self.prefix, f.session_id)
             self._publisher(key, zenoh.Encoding.APPLICATION_OCTET_STREAM).put(payload)
         elif kind == "decision":

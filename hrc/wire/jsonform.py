@@ -41,7 +41,12 @@ def _json_float(x: float) -> float:
 # ------------------------------------------------------------------ expected JSON forms
 
 
-def frame_json(frame: FrameDatagram, data: bytes, description: str) -> dict[str, Any]:
+def frame_json(
+    frame: FrameDatagram,
+    data: bytes,
+    description: str,
+    trailer_kind: TrailerKind = TrailerKind.CRC32,
+) -> dict[str, Any]:
     """The decoded form of a valid FRAME, from the values that were encoded."""
     flags = int(frame.flags)
     positions = [f32(p) for p in frame.positions]
@@ -57,7 +62,7 @@ def frame_json(frame: FrameDatagram, data: bytes, description: str) -> dict[str,
         "version": VERSION,
         "flags": flags,
         "flag_names": [f.name for f in FrameFlags if f.value and flags & f.value],
-        "trailer_kind": int(TrailerKind.CRC32),
+        "trailer_kind": int(trailer_kind),
         "marker_word": marker_word,
         "marker_states": {
             finger: MarkerState(s).name.lower()
@@ -91,7 +96,12 @@ def _field_json(value: Any) -> Any:
 
 
 def control_json(
-    dgram: ControlDatagram, data: bytes, description: str, *, canonical: bool
+    dgram: ControlDatagram,
+    data: bytes,
+    description: str,
+    *,
+    canonical: bool,
+    trailer_kind: TrailerKind = TrailerKind.CRC32,
 ) -> dict[str, Any]:
     """The decoded form of a valid CONTROL: header values and every message field."""
     msg = dgram.message
@@ -104,7 +114,7 @@ def control_json(
         "canonical": canonical,
         "version": VERSION,
         "flags": 0,
-        "trailer_kind": int(TrailerKind.CRC32),
+        "trailer_kind": int(trailer_kind),
         "body_len": body_len,
         "session_id": dgram.session_id,
         "seq": dgram.seq,
