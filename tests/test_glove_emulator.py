@@ -258,7 +258,7 @@ def test_replays_a_capture_at_recorded_timing(tmp_path: Path) -> None:
         assert emu.wait_finished_blocking(1.0)
     assert b"".join(d for _, d in reads) == b"".join(d for _, d in chunks)
     assert 0.05 < reads[-1][0] - reads[0][0] < 0.5
-    assert emu.messages == []  # a capture has no message-level ground truth
+    assert not emu.messages  # a capture has no message-level ground truth
 
 
 def test_loop_restarts_the_script() -> None:
@@ -369,3 +369,8 @@ def test_serve_prints_paths_and_stops_on_sigterm(tmp_path: Path) -> None:
             proc.kill()
             proc.wait()
     assert not link.is_symlink()
+
+
+def test_the_ground_truth_can_be_bounded() -> None:
+    emu = GloveEmulator(static([1, 2, 3, 4, 5], 5), keep_messages=2)
+    assert emu.messages.maxlen == 2

@@ -36,6 +36,7 @@ import signal
 import termios
 import threading
 import tty
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -95,6 +96,7 @@ class GloveEmulator:
         seed: int = 0,
         link_path: str | os.PathLike[str] | None = None,
         wait_for_start: bool = True,
+        keep_messages: int | None = None,
     ) -> None:
         if script is not None and capture is not None:
             raise ValueError("give a script or a capture, not both")
@@ -120,8 +122,9 @@ class GloveEmulator:
         self._rng_garbage = random.Random(f"{seed}/garbage")
         self._rng_timing = random.Random(f"{seed}/timing")
         self._source = self._items()
-        #: Every message written, in order (ground truth for scoring).
-        self.messages: list[SentMessage] = []
+        #: Every message written, in order (ground truth for scoring); only the
+        #: newest ``keep_messages`` when that is set (an emulator running for days).
+        self.messages: deque[SentMessage] = deque(maxlen=keep_messages)
         #: (start, end) of every stall, on the loop's (monotonic) clock.
         self.stalls: list[tuple[float, float]] = []
         self._counters: dict[str, int] = dict.fromkeys(

@@ -460,6 +460,9 @@ class HumanDaemon:
 
         emu = GloveEmulator(
             schedule.glove_script(cfg.period_s),
+            # The simulated hand repeats its schedule (SimHand loop): so does the glove.
+            loop=True,
+            keep_messages=1000,  # nobody scores a daemon's emulator: keep memory flat
             period_s=cfg.period_s,
             faults=LinkFaults(
                 byte_loss=cfg.byte_loss, bit_flip=cfg.bit_flip, stall_rate_hz=cfg.stall_rate_hz
