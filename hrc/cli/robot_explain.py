@@ -16,6 +16,7 @@ from collections import Counter
 from typing import Any, TextIO
 
 from hrc.errors import ConfigError, DecodeError
+from hrc.wire.trailer import Trailer
 
 DEFAULT_LISTEN = "127.0.0.1:47710"
 
@@ -30,8 +31,16 @@ def host_port(text: str) -> tuple[str, int]:
 class ExplanationPrinter(asyncio.DatagramProtocol):
     """Decodes each datagram; explanation records go to ``out``, the rest is counted."""
 
-    def __init__(self, out: TextIO, *, as_json: bool, limit: int | None = None) -> None:
+    def __init__(
+        self,
+        out: TextIO,
+        *,
+        as_json: bool,
+        limit: int | None = None,
+        key: Trailer | None = None,
+    ) -> None:
         self.out = out
+        self.key = key  # verifies MAC explanations; without it they count as unverified
         self.as_json = as_json
         self.limit = limit
         self.counts: Counter[str] = Counter()
@@ -39,13 +48,17 @@ class ExplanationPrinter(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         from hrc.robot.explain import ExplanationRecord  # noqa: PLC0415
-        from hrc.wire import ControlDatagram, Explanation, decode_datagram  # noqa: PLC0415
+        from hrc.wire import ControlDatagram, Explanation  # noqa: PLC0415
+        from hrc.wire.observe import Check, decode_observed  # noqa: PLC0415
 
         try:
-            d = decode_datagram(data)
+            seen = decode_observed(data, self.key)
         except DecodeError as exc:
             self.counts[f"invalid_{exc.reason}"] += 1
             return
+        d = seen.datagram
+        if seen.check is Check.UNVERIFIED:
+            self.counts["unverified"] += 1
         if not (isinstance(d, ControlDatagram) and isinstance(d.message, Explanation)):
             self.counts["other"] += 1
             return
@@ -56,10 +69,15 @@ class ExplanationPrinter(asyncio.DatagramProtocol):
             return
         self.counts["records"] += 1
         if self.as_json:
-            body = {"src": f"{addr[0]}:{addr[1]}", "session_id": d.session_id} | rec.as_dict()
+            body = {
+                "src": f"{addr[0]}:{addr[1]}",
+                "session_id": d.session_id,
+                "check": str(seen.check),
+            } | rec.as_dict()
             self.out.write(json.dumps(body, ensure_ascii=False) + "\n")
         else:
-            self.out.write(rec.line() + "\n")
+            mark = " (unverified)" if seen.check is Check.UNVERIFIED else ""
+            self.out.write(rec.line() + mark + "\n")
         self.out.flush()
         if self.limit is not None and self.counts["records"] >= self.limit:
             self.done.set()
@@ -73,10 +91,11 @@ async def follow(
     as_json: bool = False,
     seconds: float | None = None,
     count: int | None = None,
+    key: Trailer | None = None,
 ) -> Counter[str]:
     """Print records arriving on ``host:port`` until ``seconds`` or ``count`` records."""
     loop = asyncio.get_running_loop()
-    printer = ExplanationPrinter(out, as_json=as_json, limit=count)
+    printer = ExplanationPrinter(out, as_json=as_json, limit=count, key=key)
     try:
         transport, _ = await loop.create_datagram_endpoint(lambda: printer, local_addr=(host, port))
     except OSError as exc:
@@ -91,16 +110,30 @@ async def follow(
 
 
 def _cmd_explain(args: argparse.Namespace) -> int:
+    from hrc.security import key_file_trailer  # noqa: PLC0415
+
     host, port = args.listen
+    key = key_file_trailer(args.key) if args.key else None
     try:
         counts = asyncio.run(
             follow(
-                host, port, sys.stdout, as_json=args.json, seconds=args.seconds, count=args.count
+                host,
+                port,
+                sys.stdout,
+                as_json=args.json,
+                seconds=args.seconds,
+                count=args.count,
+                key=key,
             )
         )
     except KeyboardInterrupt:
         return 0
-    ignored = {k: v for k, v in counts.items() if k != "records"}
+    if counts["unverified"]:
+        print(
+            f"{counts['unverified']} MAC-sealed datagrams shown UNVERIFIED (no --key)",
+            file=sys.stderr,
+        )
+    ignored = {k: v for k, v in counts.items() if k not in {"records", "unverified"}}
     if ignored:
         print(f"ignored: {dict(sorted(ignored.items()))}", file=sys.stderr)
     return 0
@@ -119,6 +152,11 @@ def register(sub: Any, bench: Any) -> None:
         help=f"where [explain] send_to points (default {DEFAULT_LISTEN})",
     )
     e.add_argument("--json", action="store_true", help="one JSON object per record")
+    e.add_argument(
+        "--key",
+        metavar="FILE",
+        help="verify MAC-sealed explanations with this key file (without: shown as unverified)",
+    )
     e.add_argument("--seconds", type=float, help="stop after this long (default: never)")
     e.add_argument("--count", type=int, help="stop after this many records")
     e.set_defaults(func=_cmd_explain)

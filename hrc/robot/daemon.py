@@ -138,7 +138,9 @@ class RobotDaemon:
         # Explanations (docs/explanations.md): records to a log and to listeners.
         ex = config.explain
         self.explainer = Explainer(spec.classes, max_pressure=spec.max_pressure, decoder=ic.decoder)
-        self.explain_sender = ExplanationSender(session_id=self.subscription.session_id)
+        self.explain_sender = ExplanationSender(
+            session_id=self.subscription.session_id, trailer=self.security.trailer
+        )
         self.explain_to = ex.addresses()
         self.explain_log = JsonLinesLog(ex.log) if ex.log else None
         self.responses: dict[str, ProMP | PlanEpisode] = {

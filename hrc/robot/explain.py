@@ -37,7 +37,7 @@ from hrc.fingers import FINGERS
 from hrc.robot.intent.decision import Decision
 from hrc.robot.intent.gep_decoder import GepDecoder, allowed_after
 from hrc.robot.intent.model_spec import DEFAULT_MAX_PRESSURE
-from hrc.wire import ControlDatagram, encode_control
+from hrc.wire import CRC32, ControlDatagram, Trailer, encode_control
 from hrc.wire.control import EXPLANATION_LIMITS, Explanation
 
 #: Frames of the decoder's probabilities kept for a record's ``history``.
@@ -311,14 +311,20 @@ class Explainer:
 
 @dataclass
 class ExplanationSender:
-    """Numbers and seals explanation CONTROL datagrams (the daemon sends them)."""
+    """Numbers and seals explanation CONTROL datagrams (the daemon sends them).
+
+    ``trailer``: the daemon's (its MAC key when ``[security] key_file`` is set),
+    so listeners holding the key can tell its explanations from forgeries.
+    """
 
     session_id: int = field(default_factory=lambda: secrets.randbits(32) | 1)
+    trailer: Trailer = CRC32
     _seq: int = 0
 
     def datagram(self, record: ExplanationRecord) -> bytes:
         self._seq = (self._seq + 1) & 0xFFFFFFFF
-        return encode_control(ControlDatagram(self.session_id, self._seq, record.to_message()))
+        dgram = ControlDatagram(self.session_id, self._seq, record.to_message())
+        return encode_control(dgram, self.trailer)
 
 
 class JsonLinesLog:
