@@ -21,10 +21,12 @@ from hypothesis import strategies as st
 from hrc.errors import DecodeError
 from hrc.fingers import FINGERS, N_FINGERS
 from hrc.wire import (
+    CRC32,
     ControlDatagram,
     FrameDatagram,
     FrameFlags,
     Hello,
+    MacTrailer,
     MarkerState,
     Ping,
     Pong,
@@ -32,6 +34,7 @@ from hrc.wire import (
     StatusRequest,
     Stop,
     Subscribe,
+    Trailer,
     Unsubscribe,
     decode_datagram,
     encode_control,
@@ -76,6 +79,17 @@ ALL_TYPES = {
     "stop",
     "explanation",
 }
+
+
+#: Extra keys of the MAC vectors (SPEC.md 4.2): the published test-only key.
+MAC_KEYS = {"mac_key_id", "mac_key"}
+
+
+def trailer_of(expected: dict[str, Any]) -> Trailer:
+    """The test key for a MAC vector, CRC-32 for the others."""
+    if "mac_key" in expected:
+        return MacTrailer({expected["mac_key_id"]: bytes.fromhex(expected["mac_key"])}, 1)
+    return CRC32
 
 
 def load(name: str) -> tuple[bytes, dict[str, Any]]:
@@ -202,14 +216,15 @@ def frame_as_json(frame: FrameDatagram, data: bytes) -> dict[str, Any]:
 @pytest.mark.parametrize("name", NAMES)
 def test_vector_decodes_as_stated(name: str) -> None:
     data, expected = load(name)
+    trailer = trailer_of(expected)
     if not expected["valid"]:
-        assert set(expected) == {"valid", "reason", "description"}
+        assert set(expected) - MAC_KEYS == {"valid", "reason", "description"}
         with pytest.raises(DecodeError) as info:
-            decode_datagram(data)
+            decode_datagram(data, trailer)
         assert info.value.reason == expected["reason"], info.value
         return
 
-    decoded = decode_datagram(data)
+    decoded = decode_datagram(data, trailer)
     assert expected["size"] == len(data)
     if expected["kind"] == "frame":
         assert isinstance(decoded, FrameDatagram)
@@ -226,7 +241,7 @@ def test_vector_decodes_as_stated(name: str) -> None:
         np_pos = decoded.positions_mm()
         assert np_pos.shape == (N_FINGERS, 3)
         if expected["canonical"]:
-            assert encode_frame(decoded) == data
+            assert encode_frame(decoded, trailer) == data
         return
 
     assert expected["kind"] == "control"
@@ -259,17 +274,18 @@ def test_vector_decodes_as_stated(name: str) -> None:
             assert type(value) is type(exp), key
             assert value == exp, key
     if expected["canonical"]:
-        assert encode_control(decoded) == data
+        assert encode_control(decoded, trailer) == data
 
 
 def test_decoder_accepts_memoryview_and_bytearray() -> None:
     for name, data, expected in all_vectors():
         for form in (bytearray(data), memoryview(data)):
+            trailer = trailer_of(expected)
             if expected["valid"]:
-                assert decode_datagram(form) == decode_datagram(data), name
+                assert decode_datagram(form, trailer) == decode_datagram(data, trailer), name
             else:
                 with pytest.raises(DecodeError) as info:
-                    decode_datagram(form)
+                    decode_datagram(form, trailer)
                 assert info.value.reason == expected["reason"], name
 
 

@@ -211,17 +211,23 @@ def error_experts(fields: dict[str, list[Any]]) -> set[str]:
 def test_every_packet_is_hrc_with_good_checksums(
     valid_packets: list[dict[str, list[Any]]],
 ) -> None:
-    for (name, data, _), f in zip(VALID, valid_packets, strict=True):
+    for (name, data, exp), f in zip(VALID, valid_packets, strict=True):
         assert "hrc" in f, name
         assert one(f, "udp.dstport") == str(PORT)
         assert one(f, "ip.checksum.status") == "2" or one(f, "ip.checksum.status") == "1"
         assert one(f, "udp.checksum.status") == "1", name  # our helper's checksum is right
         assert one(f, "hrc.magic") == "HR"
         assert one(f, "hrc_raw") == data.hex(), name
-        assert one(f, "hrc.trailer.crc.status") == "1", name
-        assert as_int(one(f, "hrc.trailer.crc")) == struct.unpack_from("<I", data, len(data) - 8)[0]
         assert one(f, "hrc.trailer_raw") == data[-8:].hex()
-        assert not (error_experts(f) - {"hrc.unknown_key"}), (name, error_experts(f))
+        if exp["trailer_kind"] == 1:  # MAC vectors: key id shown, the tag cannot be checked
+            assert as_int(one(f, "hrc.trailer.key_id")) == exp["mac_key_id"], name
+            assert one(f, "hrc.trailer.mac.tag").replace(":", "") == data[-7:].hex(), name
+            assert error_experts(f) == {"hrc.mac_unverified"}, (name, error_experts(f))
+        else:
+            assert one(f, "hrc.trailer.crc.status") == "1", name
+            crc = struct.unpack_from("<I", data, len(data) - 8)[0]
+            assert as_int(one(f, "hrc.trailer.crc")) == crc
+            assert not (error_experts(f) - {"hrc.unknown_key"}), (name, error_experts(f))
         assert SEVERITY_ERROR not in f.get("_ws.expert.severity", []), name
 
 
@@ -384,6 +390,9 @@ def test_invalid_vectors_raise_the_matching_expert(
             assert "hrc" not in f, name  # nothing to dissect
             continue
         assert "hrc" in f, name
+        if "mac_key" in exp:  # a wrong MAC tag: invisible without the key, said so
+            assert "hrc.mac_unverified" in error_experts(f), name
+            continue
         assert error_experts(f) & EXPERT_FOR_REASON[exp["reason"]], (name, error_experts(f))
 
 

@@ -57,7 +57,7 @@ from hrc.wire.control import (
 )
 from hrc.wire.frame import BODY_SIZE, FrameDatagram, encode_frame
 from hrc.wire.jsonform import control_json, frame_json
-from hrc.wire.trailer import CRC32
+from hrc.wire.trailer import CRC32, MacTrailer
 
 #: Where the vectors live in a checkout (``<repo>/protocol/vectors``).
 DEFAULT_DIR: Final[Path] = Path(__file__).resolve().parents[2] / "protocol" / "vectors"
@@ -80,6 +80,11 @@ _OFF_POSITIONS: Final = 56
 _OFF_BODY_LEN: Final = 6
 
 _CONTROL_HEADER: Final = struct.Struct("<2sBBBBHII")
+
+#: The published, TEST-ONLY MAC key of SPEC.md 4.2 (id 1, bytes 00..1f): never deploy it.
+TEST_MAC_KEY_ID: Final[int] = 1
+TEST_MAC_KEY: Final[bytes] = bytes(range(32))
+TEST_MAC: Final = MacTrailer({TEST_MAC_KEY_ID: TEST_MAC_KEY}, TEST_MAC_KEY_ID)
 
 
 @dataclass(frozen=True, slots=True)
@@ -1157,6 +1162,41 @@ def _invalid_controls() -> list[tuple[str, str, bytes, str]]:
     ]
 
 
+# ----------------------------------------------------------------- MAC-trailed (4.2)
+
+
+def _mac_fields() -> dict[str, Any]:
+    """What a decoder needs to verify a MAC vector: the published test-only key."""
+    return {"mac_key_id": TEST_MAC_KEY_ID, "mac_key": TEST_MAC_KEY.hex()}
+
+
+def _mac_vectors() -> list[Vector]:
+    """FRAME and CONTROL sealed with the test key, and one with a wrong tag."""
+    out: list[Vector] = []
+    frame = _frame()
+    desc = (
+        "frame_typical sealed with the published test-only MAC key (id 1, bytes 00..1f):"
+        " trailer kind 1, trailer = key id + 7-byte HMAC-SHA256 tag (SPEC.md 4.2)."
+    )
+    data = encode_frame(frame, TEST_MAC)
+    expected = frame_json(frame, data, desc, TrailerKind.MAC) | _mac_fields()
+    out.append(Vector("frame_mac_typical", desc, data, expected))
+    dgram = _ctrl(Subscribe(lease_ms=2000, name="robot-1"))
+    desc = "control_subscribe sealed with the published test-only MAC key (id 1)."
+    data = encode_control(dgram, TEST_MAC)
+    expected = control_json(dgram, data, desc, canonical=True, trailer_kind=TrailerKind.MAC)
+    out.append(Vector("control_mac_subscribe", desc, data, expected | _mac_fields()))
+    bad = bytearray(encode_frame(frame, TEST_MAC))
+    bad[-1] ^= 0x01
+    desc = (
+        "frame_mac_typical with the last tag bit flipped: bad_trailer for a receiver"
+        " holding the test key (without the key a decoder cannot tell)."
+    )
+    expected = invalid_json("bad_trailer", desc) | _mac_fields()
+    out.append(Vector("frame_mac_bad_tag", desc, bytes(bad), expected))
+    return out
+
+
 # ------------------------------------------------------------------------- generation
 
 
@@ -1174,6 +1214,7 @@ def generate() -> list[Vector]:
     good_frame = encode_frame(_frame())
     for name, desc, data, reason in [*_invalid_frames(good_frame), *_invalid_controls()]:
         vectors.append(Vector(name, desc, data, invalid_json(reason, desc)))
+    vectors.extend(_mac_vectors())
     names = [v.name for v in vectors]
     if len(set(names)) != len(names):  # pragma: no cover - generator bug
         raise AssertionError("duplicate vector names")
@@ -1229,6 +1270,11 @@ Valid vectors:
 | `version`, `flags`, `trailer_kind` | header bytes 2, 4 and 5 as integers |
 | `session_id`, `seq` | header u32 fields |
 | `trailer` | the 8 trailer bytes, lower-case hex |
+
+MAC vectors (`*_mac_*`, trailer kind 1, SPEC.md section 4.2) also carry
+`mac_key_id` and `mac_key` (hex): the published, **test-only** key a decoder
+verifies them with (never deploy it). `frame_mac_bad_tag` is `bad_trailer`
+only for a decoder holding that key; without a key a MAC cannot be checked.
 
 FRAME only:
 
