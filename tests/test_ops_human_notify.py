@@ -77,11 +77,12 @@ def test_notifications_follow_the_event_loop(tmp_path: Path) -> None:
         col.join(5)
     msgs = [m for _, m in col.seen]
     assert msgs[0]["READY"] == "1"
-    assert msgs[0]["STATUS"].startswith("glove ")
+    # An unauthenticated test daemon says so first (docs/security.md).
+    assert msgs[0]["STATUS"].removeprefix("INSECURE, ").startswith("glove ")
     assert msgs[-1]["STOPPING"] == "1"
     # Rates appear once the emulated glove streams.
-    assert any(m.get("STATUS", "").startswith("glove ") and " 0.0 Hz, mocap" not in m["STATUS"]
-               for m in msgs[1:-1])
+    statuses = [m.get("STATUS", "").removeprefix("INSECURE, ") for m in msgs[1:-1]]
+    assert any(s.startswith("glove ") and " 0.0 Hz, mocap" not in s for s in statuses)
     fed = [t for t, m in col.seen if "WATCHDOG" in m]
     assert sum(t < t0 for t in fed) >= 5
     # While the loop was blocked nothing was sent (a 10 ms slack for the reader).
