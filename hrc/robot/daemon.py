@@ -46,6 +46,7 @@ from hrc.robot.receiver import AcceptedFrame, FrameReceiver
 from hrc.robot.servo.loop import RunResult
 from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
 from hrc.robot.subscription import SubscriptionClient
+from hrc.robot.udp import StampedDatagrams
 from hrc.security import load_security
 from hrc.taps import CommandEvent, DecisionEvent, TapContext, config_metadata, open_taps
 from hrc.wire import ControlDatagram
@@ -90,14 +91,6 @@ class RobotState:
     #: (gesture, monotonic ns) of every response handed to the servo process.
     responses: list[tuple[str, int]] = field(default_factory=list)
     steps: int = 0
-
-
-class _Udp(asyncio.DatagramProtocol):
-    def __init__(self, daemon: RobotDaemon) -> None:
-        self.daemon = daemon
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.daemon._on_datagram(data, addr, time.monotonic_ns())
 
 
 class RobotDaemon:
@@ -480,7 +473,8 @@ class RobotDaemon:
         net = self.config.network
         try:
             transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Udp(self), local_addr=(net.bind_host, net.bind_port)
+                lambda: StampedDatagrams(self._on_datagram),
+                local_addr=(net.bind_host, net.bind_port),
             )
         except OSError as exc:
             raise TransportError(

@@ -28,6 +28,7 @@ from hrc.robot.config import RobotNetworkConfig
 from hrc.robot.receiver import FrameReceiver
 from hrc.robot.servo.clock import sleep_until
 from hrc.robot.subscription import SubscriptionClient
+from hrc.robot.udp import StampedDatagrams
 from hrc.taps import TapSet
 from hrc.wire import ControlDatagram
 
@@ -116,14 +117,6 @@ class JointSampler:
             self._thread.join(5.0)
 
 
-class _Udp(asyncio.DatagramProtocol):
-    def __init__(self, rec: DemoRecorder) -> None:
-        self.rec = rec
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.rec.on_datagram(data, addr, time.monotonic_ns())
-
-
 class DemoRecorder:
     """Subscribes to the human daemon and records until ``stop`` (or ``seconds``)."""
 
@@ -172,7 +165,8 @@ class DemoRecorder:
         loop = asyncio.get_running_loop()
         try:
             transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Udp(self), local_addr=(self.net.bind_host, self.net.bind_port)
+                lambda: StampedDatagrams(self.on_datagram),
+                local_addr=(self.net.bind_host, self.net.bind_port),
             )
         except OSError as exc:
             raise TransportError(f"cannot bind UDP: {exc.strerror or exc}") from exc
