@@ -232,3 +232,17 @@ def test_status_client_names_the_daemon_that_did_not_answer() -> None:
     port = _free_udp_port()
     with pytest.raises(TransportError, match=f"127.0.0.1:{port}"):
         asyncio.run(query_status("127.0.0.1", port, timeout_s=0.3))
+
+
+def test_status_allow_extends_who_may_ask() -> None:
+    import pytest  # noqa: PLC0415
+
+    from hrc.ops.status_server import StatusServer  # noqa: PLC0415
+    from hrc.robot.config import RobotNetworkConfig  # noqa: PLC0415
+
+    net = RobotNetworkConfig(status_allow=("10.0.0.0/24",))
+    server = StatusServer(allow=(net.human_host, *net.status_allow))
+    assert server.permitted("10.0.0.7") and server.permitted("127.0.0.1")
+    assert not server.permitted("10.0.1.7")
+    with pytest.raises(ValueError, match="status_allow"):
+        RobotNetworkConfig(status_allow=("not-a-net",))

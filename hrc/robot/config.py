@@ -42,9 +42,16 @@ class RobotNetworkConfig:
     lease_ms: int = 3000
     #: No accepted FRAME for this long = stale input: no new trigger.
     stale_ms: float = 100.0
+    #: Who else may ask `hrc-robot status` (CIDRs; loopback and human_host always may).
+    status_allow: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         _check_host("human_host", self.human_host)
+        for cidr in self.status_allow:
+            try:
+                ipaddress.ip_network(cidr, strict=False)
+            except ValueError:
+                raise ValueError(f"status_allow: {cidr!r} is not a network (CIDR)") from None
         _check_host("bind_host", self.bind_host)
         if not 1 <= self.human_port <= 65535:
             raise ValueError(f"human_port: {self.human_port} is not a UDP port")

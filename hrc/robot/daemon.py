@@ -156,7 +156,9 @@ class RobotDaemon:
         # Operations (docs/operations.md): systemd notification and `hrc-robot status`.
         self.notifier = Notifier.from_env()
         self.status_server = StatusServer(
-            allow=(net.human_host,), trailer=self.security.trailer, replay=self.security.guard
+            allow=(net.human_host, *net.status_allow),
+            trailer=self.security.trailer,
+            replay=self.security.guard,
         )
         self.liveness = ServoLiveness()
 
