@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 from pathlib import Path
 
 import pytest
@@ -31,6 +32,31 @@ def require_tool(name: str) -> str:
             pytest.fail(f"CI=true: {msg}")
         pytest.skip(msg)
     return path
+
+
+_HANDED_OUT: set[int] = set()
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A port free on ``host`` for both UDP and TCP, never one this run handed out before.
+
+    Tests bind this (or port 0), never a daemon's default port: another program may
+    hold 47700 on a user's machine."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    for _ in range(200):
+        with socket.socket(family, socket.SOCK_DGRAM) as s:
+            s.bind((host, 0))
+            port = int(s.getsockname()[1])
+        if port in _HANDED_OUT:
+            continue
+        try:
+            with socket.socket(family, socket.SOCK_STREAM) as t:
+                t.bind((host, port))
+        except OSError:
+            continue
+        _HANDED_OUT.add(port)
+        return port
+    raise RuntimeError(f"no free port on {host}")
 
 
 @pytest.fixture

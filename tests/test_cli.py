@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import free_port
 
 from hrc.bench import framing
 from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, PcapWriter
@@ -119,10 +120,7 @@ def test_listen_prints_datagrams(capsys: pytest.CaptureFixture[str]) -> None:
     import asyncio  # noqa: PLC0415
     import socket  # noqa: PLC0415
 
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_port()
     frame = FrameDatagram(3, 9, 1, 2, 3, 4, 5, (5, 4, 3, 2, 1))
 
     async def scenario() -> None:

@@ -12,6 +12,7 @@ import socket
 from pathlib import Path
 
 import pytest
+from conftest import free_port
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -202,17 +203,13 @@ def test_json_lines_log_roundtrip_and_errors(tmp_path: Path) -> None:
         JsonLinesLog(tmp_path / "no" / "such" / "dir" / "x.jsonl")
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.mark.parametrize("as_json", [False, True])
 def test_explain_cli_follows_records_and_ignores_the_rest(as_json: bool) -> None:
     from hrc.cli.robot_explain import follow  # noqa: PLC0415
 
-    port = _free_port()
+    port = free_port()
     out = io.StringIO()
     sender = ExplanationSender(session_id=9)
     recs = [
@@ -260,7 +257,7 @@ def test_daemon_writes_and_sends_explanations(tmp_path: Path) -> None:
     save_model(
         tmp_path / "oracle.onnx", oracle_weights(), ModelSpec(layers=(2,), max_pressure=20.0)
     )
-    port = _free_port()
+    port = free_port()
     cfg_path = tmp_path / "robot.toml"
     cfg_path.write_text(
         f"""

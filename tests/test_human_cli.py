@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import free_port
 
 from hrc.cli import human
 from hrc.human.config import load_human_config
@@ -27,12 +28,6 @@ def _sim_config(tmp_path: Path, port: int) -> Path:
     return cfg
 
 
-def _free_port() -> int:
-    import socket  # noqa: PLC0415
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_check_config_accepts_the_shipped_files(capsys: pytest.CaptureFixture[str]) -> None:
@@ -55,7 +50,7 @@ def test_check_config_names_the_key_and_file(
 def test_calibrate_recovers_the_simulated_table(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    cfg = _sim_config(tmp_path, _free_port())
+    cfg = _sim_config(tmp_path, free_port())
     before = cfg.read_text()
     assert human.main(["calibrate", "--config", str(cfg), "--seconds", "0.5"]) == 0
     table = load_human_config(cfg).table
@@ -67,7 +62,7 @@ def test_calibrate_recovers_the_simulated_table(
 
 
 def test_run_status_and_sigterm(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     cfg = _sim_config(tmp_path, port)
     cap = tmp_path / "s.pcapng"
     proc = subprocess.Popen(
@@ -107,5 +102,5 @@ def test_run_status_and_sigterm(tmp_path: Path) -> None:
 
 
 def test_status_of_nothing_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
-    assert human.main(["status", "--port", str(_free_port()), "--timeout", "0.3"]) == 2
+    assert human.main(["status", "--port", str(free_port()), "--timeout", "0.3"]) == 2
     assert capsys.readouterr().err.startswith("hrc-human: ")

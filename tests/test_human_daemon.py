@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import free_port
 
 from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, LINKTYPE_USER1, open_capture
 from hrc.capture.ipv4 import parse_udp
@@ -35,12 +36,6 @@ from hrc.wire import (
 TIMEOUT = 20.0
 
 
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port: int = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def sim_config(
@@ -291,6 +286,7 @@ def test_start_up_errors_are_clear(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(
         '[glove]\nkind = "serial"\nport = "/dev/does-not-exist-hrc"\n[mocap]\nkind = "none"\n'
+        f"[network]\nbind_port = {free_port()}\n"  # never the default: 47700 may be taken
     )
     from hrc.errors import ConfigError, HrcError  # noqa: PLC0415
 

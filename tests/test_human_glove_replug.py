@@ -10,13 +10,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from conftest import free_port
+
 from hrc.glove.emulator import GloveEmulator
 from hrc.glove.script import random_walk
 from hrc.human.config import load_human_config
 from hrc.human.daemon import HumanDaemon
 from hrc.wire import ControlDatagram, FrameDatagram, FrameFlags, Subscribe, decode_datagram
 from hrc.wire import encode_control as enc
-from tests.test_human_daemon import free_port
 
 TIMEOUT = 20.0
 #: Loose bound on replug -> first FRAME (the link's backoff is capped at 1 s).

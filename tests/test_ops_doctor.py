@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from conftest import free_port
 
 from hrc.cli import human as human_cli
 from hrc.cli import robot as robot_cli
@@ -290,9 +291,7 @@ def test_human_daemon_status_and_clock(human_peer: FakeDaemon) -> None:
 def test_human_daemon_missing() -> None:
     import asyncio  # noqa: PLC0415
 
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     got = asyncio.run(human_checks("127.0.0.1", port, timeout_s=0.3))
     assert got[0].level is Level.FAIL
     assert "network.allow" in got[0].fix

@@ -9,6 +9,8 @@ import threading
 import time
 from pathlib import Path
 
+from conftest import free_port
+
 from hrc.human.config import load_human_config
 from hrc.human.daemon import HumanDaemon
 from hrc.ops.sdnotify import Notifier
@@ -16,10 +18,6 @@ from hrc.ops.sdnotify import Notifier
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Collector(threading.Thread):
@@ -64,7 +62,7 @@ def test_notifications_follow_the_event_loop(tmp_path: Path) -> None:
     cfg.write_text(
         (REPO / "daemons" / "human-sim.toml")
         .read_text(encoding="utf-8")
-        .replace("bind_port = 47700", f"bind_port = {_free_udp_port()}"),
+        .replace("bind_port = 47700", f"bind_port = {free_port()}"),
         encoding="utf-8",
     )
     col = Collector(str(tmp_path / "notify"))

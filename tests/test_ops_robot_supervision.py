@@ -11,6 +11,7 @@ import socket
 from pathlib import Path
 
 import pytest
+from conftest import free_port
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -26,18 +27,12 @@ from hrc.robot.intent.model_spec import ModelSpec
 from hrc.wire import ControlDatagram, Ping, Status, StatusRequest, decode_datagram, encode_control
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def robot_config(tmp: Path) -> Path:
     save_model(tmp / "intent.onnx", random_weights(seed=1), ModelSpec())
     cfg = tmp / "robot.toml"
     # Nobody listens on human_port: the daemon idles, which is all this needs.
     cfg.write_text(
-        f'[network]\nhuman_host = "127.0.0.1"\nhuman_port = {_free_udp_port()}\n'
+        f'[network]\nhuman_host = "127.0.0.1"\nhuman_port = {free_port()}\n'
         '[intent]\nmodel = "intent.onnx"\n',
         encoding="utf-8",
     )
@@ -229,7 +224,7 @@ def test_liveness_policy() -> None:
 
 
 def test_status_client_names_the_daemon_that_did_not_answer() -> None:
-    port = _free_udp_port()
+    port = free_port()
     with pytest.raises(TransportError, match=f"127.0.0.1:{port}"):
         asyncio.run(query_status("127.0.0.1", port, timeout_s=0.3))
 

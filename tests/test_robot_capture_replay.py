@@ -8,6 +8,8 @@ from __future__ import annotations
 import asyncio
 from pathlib import Path
 
+from conftest import free_port
+
 from hrc.capture import LINKTYPE_RAW, CaptureRecord, PcapngWriter
 from hrc.capture.ipv4 import UdpPacket, build_udp
 from hrc.demos.synth import synth_demo
@@ -75,12 +77,6 @@ async def _replay(
     return rd
 
 
-def free_port() -> int:
-    import socket  # noqa: PLC0415
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_a_wave_capture_triggers_the_wave_response_exactly_once(tmp_path: Path) -> None:

@@ -5,10 +5,10 @@ servo process with the sim arm; and its supervision of the servo process."""
 from __future__ import annotations
 
 import asyncio
-import socket
 from pathlib import Path
 
 import numpy as np
+from conftest import free_port
 
 from hrc.human.config import load_human_config
 from hrc.human.daemon import HumanDaemon
@@ -21,10 +21,6 @@ from hrc.robot.promp import fit_promp
 REPO = Path(__file__).resolve().parents[1]
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def demos(n: int = 3) -> list[np.ndarray]:

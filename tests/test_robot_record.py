@@ -4,11 +4,11 @@ on one clock, written in the demonstration format and read back."""
 from __future__ import annotations
 
 import asyncio
-import socket
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import free_port
 
 from hrc.cli.robot import main
 from hrc.demos.format import read_demo, write_demo
@@ -20,10 +20,6 @@ from hrc.robot.record import DemoRecorder, ScriptedMotion
 REPO = Path(__file__).resolve().parents[1]
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def motion() -> np.ndarray:

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import socket
 from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import free_port
 
 from hrc.errors import DecodeError
 from hrc.human.config import load_human_config
@@ -30,10 +30,6 @@ from hrc.wire import (
 TIMEOUT = 20.0
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def config(tmp: Path, port: int, security: str) -> Path:

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import free_port
 
 from hrc.demos.synth import synth_demo
 from hrc.errors import DecodeError
@@ -25,7 +26,7 @@ from hrc.robot.daemon import RobotDaemon
 from hrc.robot.frame_replay import capture_frames, replay_frames
 from hrc.security import SecurityConfig, generate_key_file, key_file_trailer
 from hrc.wire import ControlDatagram, Explanation, Trailer, decode_datagram, encode_frame
-from tests.test_robot_capture_replay import SEED, free_port, write_capture
+from tests.test_robot_capture_replay import SEED, write_capture
 
 
 class _Listener(asyncio.DatagramProtocol):

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import free_port
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
@@ -140,9 +141,7 @@ def test_decode_udp_marks_mac_datagrams_unverified_or_verifies_them(
 def test_listen_with_a_key(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     kf = key_file(tmp_path)
     key = key_file_trailer(str(kf))
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
 
     async def scenario(trailer: Any) -> None:
         task = asyncio.create_task(robot_cli._listen("127.0.0.1", port, 0.6, trailer))

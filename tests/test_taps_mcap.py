@@ -8,13 +8,13 @@ from __future__ import annotations
 import asyncio
 import itertools
 import json
-import socket
 import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import free_port
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
@@ -39,10 +39,6 @@ from tests.test_taps_core import conforms
 T0 = 1_700_000_000_000_000_000
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def read_mcap(path: Path) -> tuple[Any, list[tuple[str, int, dict[str, Any]]]]:

@@ -6,13 +6,13 @@ as JSON; the robot daemon's own frame path feeds it."""
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import free_port
 
 from hrc.demos.synth import synth_demo
 from hrc.errors import TransportError
@@ -20,12 +20,6 @@ from hrc.taps import DecisionEvent, TapContext, open_taps
 from hrc.taps.config import TapsConfig
 from hrc.taps.zenoh import frame_key, open_session, session_config, subscribe
 from hrc.wire import encode_frame
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Inbox:
@@ -60,7 +54,7 @@ def subscribers(endpoint: str, key_exprs: list[str]) -> tuple[list[Any], list[In
 
 
 def test_two_subscribers_get_frames_decisions_and_explanations() -> None:
-    port = free_tcp_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     taps = open_taps(
         TapsConfig(zenoh_listen=(endpoint,), name="arm1"),
@@ -102,7 +96,7 @@ def test_two_subscribers_get_frames_decisions_and_explanations() -> None:
 
 
 def test_frames_can_stay_off_and_invalid_frames_are_counted() -> None:
-    port = free_tcp_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     taps = open_taps(
         TapsConfig(zenoh_listen=(endpoint,), zenoh_frames=False, name="r2"),
@@ -123,7 +117,7 @@ def test_frames_can_stay_off_and_invalid_frames_are_counted() -> None:
     assert [k for k, _ in box.got] == ["hrc/r2/decision"]
     # With frames on, bytes that are not a FRAME are counted, never published.
     taps2 = open_taps(
-        TapsConfig(zenoh_listen=(f"tcp/127.0.0.1:{free_tcp_port()}",)), TapContext(role="human")
+        TapsConfig(zenoh_listen=(f"tcp/127.0.0.1:{free_port()}",)), TapContext(role="human")
     )
     t2 = taps2.taps[0]
     taps2.frame(1, b"\x00garbage")
@@ -146,11 +140,9 @@ def test_the_robot_daemon_republishes_accepted_frames(tmp_path: Path) -> None:
     from hrc.robot.config import IntentConfig, RobotConfig, RobotNetworkConfig  # noqa: PLC0415
     from hrc.robot.daemon import RobotDaemon  # noqa: PLC0415
 
-    port = free_tcp_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        human = s.getsockname()[1]
+    human = free_port()
     cfg = RobotConfig(
         intent=IntentConfig(model=str(bundled(INTENT))),
         network=RobotNetworkConfig(human_port=human),
