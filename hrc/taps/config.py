@@ -71,6 +71,14 @@ class TapsConfig:
         default=False,
         metadata=_doc("find other zenoh peers by multicast scouting (off: only the endpoints)"),
     )
+    zenoh_lossless: bool = field(
+        default=False,
+        metadata=_doc(
+            "a slow subscriber slows the tap's writer thread instead of losing samples inside"
+            " zenoh; what the writer then cannot take is counted in `tap_zenoh_dropped`"
+            " (the daemon never waits either way)"
+        ),
+    )
     zenoh_prefix: str = field(default="hrc", metadata=_doc("first chunk of every zenoh key"))
     zenoh_frames: bool = field(
         default=True,

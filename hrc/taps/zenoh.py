@@ -83,6 +83,7 @@ class ZenohTap(ThreadedTap):
         self.ctx = ctx
         self.prefix = cfg.zenoh_prefix
         self.frames = cfg.zenoh_frames
+        self.lossless = cfg.zenoh_lossless
         self.session = open_session(
             session_config(
                 mode=cfg.zenoh_mode,
@@ -100,7 +101,13 @@ class ZenohTap(ThreadedTap):
             pub = self.session.declare_publisher(
                 key,
                 encoding=encoding,
-                congestion_control=zenoh.CongestionControl.DROP,
+                # DROP loses samples silently inside zenoh; BLOCK only holds this
+                # writer thread, whose bounded queue then counts what it drops.
+                congestion_control=(
+                    zenoh.CongestionControl.BLOCK
+                    if self.lossless
+                    else zenoh.CongestionControl.DROP
+                ),
                 express=True,
             )
             self._pubs[key] = pub
