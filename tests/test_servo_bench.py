@@ -6,6 +6,8 @@ import json
 
 import pytest
 
+from conftest import require_tool
+
 from hrc.bench import servo
 
 CYCLICTEST_OUT = """# /dev/cpu_dma_latency set to 0us
@@ -50,15 +52,31 @@ def test_trajectory_inside_limits():
 
 
 def test_host_comparison_interleaves_and_takes_ratios():
+    require_tool("cyclictest")  # rt-tests: .ci/run installs it
     h = servo.host_comparison(rounds=2, slice_s=0.1)
     ours = h["ours_us"]
     assert ours["n"] >= 2 * 20  # every wake-up of both slices, approach ticks included
     assert 0 <= ours["p50"] <= ours["p99"] <= ours["p99.9"] <= ours["max"]
-    if "cyclictest_us" in h:  # rt-tests installed
-        host = h["cyclictest_us"]
-        assert host["n"] == 2 * 25
-        assert h["ratio_p99"] == pytest.approx(ours["p99"] / host["p99"])
-        assert h["within_1_2x"] == (h["ratio_p99"] <= 1.2 and h["ratio_p99.9"] <= 1.2)
-        assert "within 1.2x" in servo._host_lines(h)
-    else:
-        assert isinstance(h["cyclictest"], str)
+    assert "cyclictest_us" in h, h.get("cyclictest")
+    host = h["cyclictest_us"]
+    assert host["n"] == 2 * 25
+    assert h["ratio_p99"] == pytest.approx(ours["p99"] / host["p99"])
+    assert h["within_1_2x"] == (h["ratio_p99"] <= 1.2 and h["ratio_p99.9"] <= 1.2)
+    assert "within 1.2x" in servo._host_lines(h)
+
+
+def test_host_comparison_without_cyclictest_still_runs_every_round(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    calls: list[float] = []
+
+    def missing(seconds: float) -> str:
+        calls.append(seconds)
+        return "cyclictest not found (apt-get install rt-tests)"
+
+    monkeypatch.setattr(servo, "_cyclictest_samples", missing)
+    h = servo.host_comparison(rounds=3, slice_s=0.1)
+    assert len(calls) == 1  # asked once, then not again
+    assert h["ours_us"]["n"] >= 3 * 20  # all three rounds of our loop
+    assert "cyclictest_us" not in h
+    assert "rt-tests" in h["cyclictest"]

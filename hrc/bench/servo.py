@@ -177,10 +177,12 @@ def host_comparison(rounds: int = 10, slice_s: float = 1.0) -> dict[str, Any]:
         ServoLoop(arm, JointLimits(), PERIOD_NS, clock=clock).run_trajectory(
             traj, stop_event=threading.Event()
         )
+        if note:
+            continue  # no cyclictest: every round of ours still runs, so its figures stand
         got = _cyclictest_samples(slice_s)
         if isinstance(got, str):
             note = got
-            break
+            continue
         cyc.extend(got)
     ours = _percentiles_us(clock.lateness_ns)
     out: dict[str, Any] = {"rounds": rounds, "slice_s": slice_s, "ours_us": ours}
@@ -245,7 +247,7 @@ def _run_cyclictest(seconds: float) -> subprocess.CompletedProcess[str] | str:
     """cyclictest at FIFO 80, 4 ms interval, 1 us histogram; a reason when it cannot."""
     exe = shutil.which("cyclictest")
     if exe is None:
-        return "not installed"
+        return "not installed (apt-get install rt-tests)"
     loops = max(1, round(seconds * 1e9 / PERIOD_NS))
     cmd = [exe, "-t1", "-p80", "-i4000", "-l", str(loops), "-q", "-h", "100000"]
     try:
