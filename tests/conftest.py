@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
 import os
 import shutil
 import socket
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
 from hypothesis import Phase, settings
@@ -32,6 +36,42 @@ def require_tool(name: str) -> str:
             pytest.fail(f"CI=true: {msg}")
         pytest.skip(msg)
     return path
+
+
+T = TypeVar("T")
+
+#: How long a test waits for a condition before it fails: generous, because a
+#: loaded 2-core CI machine can be slow; a condition that holds returns at once.
+WAIT_S = 30.0
+
+
+def wait_until(
+    cond: Callable[[], T], timeout_s: float = WAIT_S, what: str = "", poll_s: float = 0.005
+) -> T:
+    """Poll ``cond`` until it returns something truthy (returned); fail after the
+    bounded timeout, saying ``what`` was awaited. Never a fixed sleep."""
+    end = time.monotonic() + timeout_s
+    while True:
+        got = cond()
+        if got:
+            return got
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what or cond}")
+        time.sleep(poll_s)
+
+
+async def async_wait_until(
+    cond: Callable[[], T], timeout_s: float = WAIT_S, what: str = "", poll_s: float = 0.005
+) -> T:
+    """``wait_until`` on an event loop: the loop keeps running while it waits."""
+    end = time.monotonic() + timeout_s
+    while True:
+        got = cond()
+        if got:
+            return got
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what or cond}")
+        await asyncio.sleep(poll_s)
 
 
 _HANDED_OUT: set[int] = set()
