@@ -6,9 +6,24 @@ rejection without catching broad exceptions.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 
 class HrcError(Exception):
-    """Base class of every error hrc raises on purpose."""
+    """Base class of every error hrc raises on purpose.
+
+    A command that ends with one prints its message as one line on stderr and
+    exits with ``exit_code`` (the table in docs/troubleshooting.md).
+    """
+
+    exit_code: ClassVar[int] = 2
+
+
+class NothingFoundError(HrcError):
+    """The input was read without a defect but holds nothing the tool decodes
+    (a capture without one hrc datagram): exit status 1, like ``grep``."""
+
+    exit_code: ClassVar[int] = 1
 
 
 class DecodeError(HrcError):

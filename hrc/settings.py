@@ -52,18 +52,30 @@ class _ProblemError(Exception):
         self.problem = problem
 
 
+def parse_toml(text: str, *, source: str) -> dict[str, Any]:
+    """``text`` parsed by tomllib; every parse failure raises ``ConfigError`` naming ``source``."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", source=source) from None
+    except RecursionError:
+        # tomllib recurses once per nested array / inline table: hundreds of levels
+        # exhaust the stack, which is hostile input, not a bug.
+        raise ConfigError(
+            "not valid TOML: arrays or inline tables nested too deep", source=source
+        ) from None
+
+
 def load_toml(path: str | os.PathLike[str], cls: type[T]) -> T:
     """Read ``path`` (TOML) into ``cls``; every defect raises ``ConfigError``."""
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_bytes().decode("utf-8"))
+        text = p.read_bytes().decode("utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read: {exc.strerror or exc}", source=str(p)) from None
     except UnicodeDecodeError as exc:
         raise ConfigError(f"not UTF-8 text: {exc.reason}", source=str(p)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", source=str(p)) from None
-    return from_mapping(cls, data, source=str(p))
+    return from_mapping(cls, parse_toml(text, source=str(p)), source=str(p))
 
 
 def from_mapping(cls: type[T], data: Mapping[str, Any], *, source: str) -> T:

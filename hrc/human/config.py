@@ -326,7 +326,8 @@ def dump_table(path: str | os.PathLike[str], table: TableFrame) -> None:
         before = tomllib.loads(old)
     except OSError as exc:
         raise ConfigError(f"cannot read: {exc.strerror or exc}", source=source) from None
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
+        # RecursionError: values nested hundreds deep (tomllib recurses per level).
         raise ConfigError(f"not valid TOML, not rewriting it: {exc}", source=source) from None
     newline = "\r\n" if "\r\n" in old else "\n"
     section = table.to_toml().replace("\n", newline)
