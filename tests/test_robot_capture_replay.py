@@ -8,7 +8,7 @@ from __future__ import annotations
 import asyncio
 from pathlib import Path
 
-from conftest import free_port
+from conftest import async_wait_until, free_port
 
 from hrc.capture import LINKTYPE_RAW, CaptureRecord, PcapngWriter
 from hrc.capture.ipv4 import UdpPacket, build_udp
@@ -63,14 +63,11 @@ async def _replay(
         robot = rd._transport.get_extra_info("sockname")[:2]
         stats = await replay_frames(capture, robot, bind=("127.0.0.1", port))
         assert stats.frames > 0 and stats.received > 0  # it subscribed and pinged
-        for _ in range(100):  # the last datagrams may still wait in the socket
-            if rd.receiver.counters["frames"] >= stats.frames:
-                break
-            await asyncio.sleep(0.02)
-        for _ in range(1200):  # let a running response (or a whole plan) finish
-            if not rd.state.running:
-                break
-            await asyncio.sleep(0.05)
+        await async_wait_until(  # the last datagrams may still wait in the socket
+            lambda: rd.receiver.counters["datagrams"] >= stats.frames, what="every datagram read"
+        )
+        # let a running response (or a whole plan) finish
+        await async_wait_until(lambda: not rd.state.running, 90, "the response to finish")
     finally:
         rd.stop()
         await asyncio.wait_for(task, 30)

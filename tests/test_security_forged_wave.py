@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import free_port
+from conftest import async_wait_until, free_port
 
 from hrc.demos.synth import synth_demo
 from hrc.errors import DecodeError
@@ -65,15 +65,13 @@ async def _replay(
         robot = rd._transport.get_extra_info("sockname")[:2]
         stats = await replay_frames(capture, robot, bind=("127.0.0.1", port), speed=speed)
         assert stats.frames > 0 and stats.unverified == stats.frames  # replayer has no key
-        for _ in range(200):  # the last datagrams may still wait in the socket
-            if rd.receiver.counters["datagrams"] >= stats.frames:
-                break
-            await asyncio.sleep(0.02)
-        for _ in range(1200):  # let a running response finish
-            if not rd.state.running:
-                break
-            await asyncio.sleep(0.05)
-        await asyncio.sleep(0.1)  # the last explanation datagram
+        await async_wait_until(  # the last datagrams may still wait in the socket
+            lambda: rd.receiver.counters["datagrams"] >= stats.frames, what="every datagram read"
+        )
+        await async_wait_until(lambda: not rd.state.running, 60, "the response to finish")
+        await async_wait_until(  # every explanation datagram the daemon sent has arrived
+            lambda: len(listener.got) >= rd.explain_sender._seq, what="the explanations"
+        )
     finally:
         rd.stop()
         await asyncio.wait_for(task, 30)

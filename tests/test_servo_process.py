@@ -18,13 +18,14 @@ from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# parent_timeout_s: generous, a loaded CI host may starve the parent for a while
 PARENT = """
 import sys, time
 from functools import partial
 import numpy as np
 from hrc.robot.arm.sim import SimArm
 from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
-sp = ServoProcess(partial(SimArm, q0=[0.0] * 7), ServoProcessConfig(parent_timeout_s=0.5))
+sp = ServoProcess(partial(SimArm, q0=[0.0] * 7), ServoProcessConfig(parent_timeout_s=3.0))
 sp.start()
 print(sp.process.pid, flush=True)
 sp.send_trajectory(np.zeros((250 * 60, 7)))  # a minute: only the parent's death ends it
