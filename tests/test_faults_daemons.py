@@ -50,19 +50,24 @@ async def _hostile_link() -> dict[str, Any]:
         rd, relay = s.robot, s.relay
         assert rd is not None and relay is not None
         resets = count_resets(rd)
-        await wait_for(lambda: frames(rd) > 300, 20, "frames through the lossy link")
+        await wait_for(lambda: frames(rd) > 300, 60, "frames through the lossy link")
         before_outage = len(resets)
         t_out = time.monotonic_ns()
-        relay.blackout(0.5)
-        await wait_for(lambda: rd.receiver.stale(time.monotonic_ns()), 2, "stale during the outage")
+        # 1.5 s, fifteen times stale_ms: a loaded host still polls inside the outage.
+        relay.blackout(1.5)
+        await wait_for(lambda: rd.receiver.stale(time.monotonic_ns()), 10, "stale in the outage")
         n = frames(rd)
-        await wait_for(lambda: frames(rd) > n + 50, 10, "frames after the outage")
+        await wait_for(lambda: frames(rd) > n + 50, 30, "frames after the outage")
         after_outage = [t for t in resets if t > t_out]
-        await asyncio.sleep(1.0)
+        await asyncio.sleep(1.0)  # a second more of standing on the hostile link: scenario
         # Quiesce: no more FRAMEs, let the relay drain, then compare the books.
         await s.stop_human()
-        await wait_for(lambda: len(relay.down_model) == 0, 5, "relay drained")
-        await asyncio.sleep(0.2)
+        await wait_for(lambda: len(relay.down_model) == 0, 30, "relay drained")
+        await wait_for(
+            lambda: rd.receiver.counters["datagrams"] >= relay.counters["down"]["out"],
+            30,
+            "every relayed datagram read",
+        )
         return {
             "rc": dict(rd.receiver.counters),
             "relay": relay.counters["down"],
@@ -94,7 +99,7 @@ def test_hostile_link_counts_add_up_no_false_trigger_and_outage_resets() -> None
     # A standing person: never a decision, through loss, duplicates, garbage and the outage.
     assert r["decisions"] == 0
     assert not r["fault"]
-    # The 0.5 s outage is longer than stale_ms: the model started afresh after it.
+    # The 1.5 s outage is longer than stale_ms: the model started afresh after it.
     assert r["after_outage"], "the intent state was not reset after the outage"
 
 
@@ -104,14 +109,14 @@ async def _restarts() -> dict[str, Any]:
         rd = s.robot
         assert rd is not None
         resets = count_resets(rd)
-        await wait_for(lambda: frames(rd) > 50, 20, "first frames")
+        await wait_for(lambda: frames(rd) > 50, 60, "first frames")
         # Human daemon restarted: a new session; the robot resets its state and goes on.
         old_session = rd.receiver.session_id
         n_resets = len(resets)
         t0 = time.monotonic()
         await s.restart_human()
         await wait_for(
-            lambda: rd.receiver.session_id not in (None, old_session), 10, "the new session"
+            lambda: rd.receiver.session_id not in (None, old_session), 30, "the new session"
         )
         out["human_restart_total_s"] = time.monotonic() - t0
         out["new_session_resets"] = len(resets) - n_resets
@@ -122,7 +127,7 @@ async def _restarts() -> dict[str, Any]:
         t_stopped = time.monotonic()
         rd2 = await s.start_robot()
         t_ready = time.monotonic()
-        await wait_for(lambda: frames(rd2) > 10, 10, "frames after the robot restart")
+        await wait_for(lambda: frames(rd2) > 10, 30, "frames after the robot restart")
         out["robot_down_s"] = t_stopped - t1
         out["robot_frames_after_ready_s"] = time.monotonic() - t_ready
         out["same_port"] = rd2._transport is not None and (

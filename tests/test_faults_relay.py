@@ -8,6 +8,7 @@ import random
 import socket
 
 import pytest
+from conftest import async_wait_until
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -167,18 +168,17 @@ async def _relay_round_trip(spec: FaultSpec, n: int) -> tuple[list[bytes], list[
 
         reader = asyncio.create_task(read_down())
         robot.sendto(b"subscribe", relay.address)
-        data, back = await asyncio.wait_for(loop.sock_recvfrom(up, 2048), 5)
+        data, back = await asyncio.wait_for(loop.sock_recvfrom(up, 2048), 30)
         got_up.append(data)
         for k in range(n):
             up.sendto(frame(k + 1), back)
             if k % 10 == 0:
-                await asyncio.sleep(0.001)
-        deadline = loop.time() + 5
-        while loop.time() < deadline:
-            await asyncio.sleep(0.05)
+                await asyncio.sleep(0.001)  # pacing, so the reader keeps up: not a wait
+        def settled() -> bool:
             c = relay.counters["down"]
-            if c.get("in", 0) == n and len(relay.down_model) == 0 and len(got_down) == c["out"]:
-                break
+            return c.get("in", 0) == n and len(relay.down_model) == 0 and len(got_down) == c["out"]
+
+        await async_wait_until(settled, what="the relay to pass everything on")
         reader.cancel()
         counters = relay.counters
     up.close()

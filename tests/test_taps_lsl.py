@@ -47,11 +47,13 @@ def pylsl(tmp_path_factory: pytest.TempPathFactory) -> Any:
 
 
 def inlet_for(pylsl: Any, source_id: str) -> tuple[Any, Any]:
-    found = pylsl.resolve_byprop("source_id", source_id, 1, 5.0)
+    found = pylsl.resolve_byprop("source_id", source_id, 1, 30.0)
     assert found, f"no LSL stream {source_id} on this host"
     inlet = pylsl.StreamInlet(found[0], max_buflen=60, recover=False)
-    info = inlet.info(5.0)
-    inlet.open_stream(5.0)
+    info = inlet.info(30.0)
+    # open_stream returns once subscribed: every sample pushed from here on is queued
+    # for this inlet, so no settling sleep is needed.
+    inlet.open_stream(30.0)
     return inlet, info
 
 
@@ -64,7 +66,7 @@ def channels(info: Any) -> list[dict[str, str]]:
     return out
 
 
-def pull(inlet: Any, n: int, timeout_s: float = 5.0) -> tuple[list[Any], list[float]]:
+def pull(inlet: Any, n: int, timeout_s: float = 30.0) -> tuple[list[Any], list[float]]:
     data: list[Any] = []
     stamps: list[float] = []
     end = time.monotonic() + timeout_s
@@ -115,7 +117,6 @@ def test_human_outlets_carry_the_capture(pylsl: Any, tmp_path: Path) -> None:
         }
         assert tc[-1]["label"] == "pinky_Z" and tc[-1]["type"] == "PositionZ"
         assert ginfo.desc().child_value("manufacturer") == "hrc"
-        time.sleep(0.2)
         for f in frames:
             taps.frame(f.t_send_ns, encode_frame(f))
         want_tips = []
@@ -148,7 +149,6 @@ def test_timestamps_are_the_read_time_less_the_latency(pylsl: Any) -> None:
     try:
         glove, _ = inlet_for(pylsl, "hrc-test-clock-glove")
         tips, _ = inlet_for(pylsl, "hrc-test-clock-fingertips")
-        time.sleep(0.2)
         t_read = time.monotonic_ns() - 50_000_000  # read 50 ms before the push
         t_mocap = t_read - 20_000_000
         f = FrameDatagram(
@@ -186,7 +186,6 @@ def test_robot_outlets_intent_decisions_and_joint_commands(pylsl: Any) -> None:
         assert minfo.nominal_srate() == pylsl.IRREGULAR_RATE
         assert cinfo.channel_count() == 7 and cinfo.nominal_srate() == pytest.approx(250.0)
         assert [c["unit"] for c in channels(cinfo)] == ["radians"] * 6 + ["normalized"]
-        time.sleep(0.2)
         now = time.monotonic_ns()
         probs = [(0.9, 0.05, 0.05), (0.2, 0.7, 0.1)]
         for k, p in enumerate(probs):
