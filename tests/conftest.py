@@ -74,6 +74,20 @@ async def async_wait_until(
         await asyncio.sleep(poll_s)
 
 
+def udp_bound(port: int, host: str = "127.0.0.1") -> bool:
+    """Whether something has bound ``host:port`` for UDP (a listener is up): a bind
+    of our own fails then. A condition to wait on instead of a settling sleep, for a
+    listener on this test's own event loop: the probe's brief bind can never
+    interleave with the listener's. Another process signals its own readiness."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return True
+    return False
+
+
 _HANDED_OUT: set[int] = set()
 
 

@@ -12,7 +12,7 @@ import socket
 from pathlib import Path
 
 import pytest
-from conftest import free_port
+from conftest import async_wait_until, free_port, udp_bound
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -219,9 +219,9 @@ def test_explain_cli_follows_records_and_ignores_the_rest(as_json: bool) -> None
 
     async def go():
         task = asyncio.create_task(
-            follow("127.0.0.1", port, out, as_json=as_json, seconds=3.0, count=2)
+            follow("127.0.0.1", port, out, as_json=as_json, seconds=60.0, count=2)
         )
-        await asyncio.sleep(0.2)
+        await async_wait_until(lambda: udp_bound(port), what="explain to listen")
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.sendto(b"garbage", ("127.0.0.1", port))
             s.sendto(

@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import free_port
+from conftest import async_wait_until, free_port
 
 from hrc.errors import DecodeError
 from hrc.human.config import load_human_config
@@ -66,7 +67,10 @@ class Robot(asyncio.DatagramProtocol):
         self.transport.sendto(encode_control(msg, self.trailer), ("127.0.0.1", port))
 
 
-async def _run(cfg: Path, port: int, robots: list[Robot], seconds: float) -> HumanDaemon:
+async def _run(
+    cfg: Path, port: int, robots: list[Robot], until: Callable[[HumanDaemon], object]
+) -> HumanDaemon:
+    """The daemon with these robots subscribing, until ``until(daemon)`` holds (bounded)."""
     d = HumanDaemon(load_human_config(cfg))
     task = asyncio.create_task(d.run())
     await asyncio.wait_for(d.ready.wait(), TIMEOUT)
@@ -74,7 +78,7 @@ async def _run(cfg: Path, port: int, robots: list[Robot], seconds: float) -> Hum
     for k, r in enumerate(robots):
         await loop.create_datagram_endpoint(lambda r=r: r, local_addr=("127.0.0.1", 0))
         r.subscribe(port, 0x100 + k)
-    await asyncio.sleep(seconds)
+    await async_wait_until(lambda: until(d), what="the scenario's condition")
     d.stop()
     await asyncio.wait_for(task, TIMEOUT)
     for r in robots:
@@ -91,7 +95,13 @@ def test_authenticated_pair_and_strangers_dropped(tmp_path: Path) -> None:
     good = Robot(MacTrailer({4: km.secret}, 4))
     crc = Robot(CRC32)
     wrong = Robot(MacTrailer({4: bytes(32)}, 4))
-    d = asyncio.run(_run(cfg, port, [good, crc, wrong], 1.0))
+
+    def done(d: HumanDaemon) -> bool:
+        c = d.status_counters()
+        seen = c.get("control_rx_bad_bad_trailer_kind", 0) + c.get("control_rx_bad_bad_trailer", 0)
+        return len(good.frames) > 30 and seen >= 2
+
+    d = asyncio.run(_run(cfg, port, [good, crc, wrong], done))
     assert len(good.frames) > 30 and good.undecodable == 0  # every FRAME verifies
     assert crc.frames == [] and wrong.frames == []  # no lease, no FRAMEs, no reply
     c = d.status_counters()
@@ -108,7 +118,7 @@ def test_insecure_mode_works_and_warns(tmp_path: Path, caplog: pytest.LogCapture
     port = free_port()
     cfg = config(tmp_path, port, "insecure = true")
     robot = Robot(CRC32)
-    d = asyncio.run(_run(cfg, port, [robot], 0.5))
+    d = asyncio.run(_run(cfg, port, [robot], lambda _d: len(robot.frames) > 10))
     assert len(robot.frames) > 10
     assert any("INSECURE" in r.message for r in caplog.records)
     assert d.status_counters()["security_mode"] == "INSECURE"

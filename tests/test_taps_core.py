@@ -8,12 +8,12 @@ import argparse
 import json
 import math
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from conftest import WAIT_S
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -122,11 +122,16 @@ def test_intent_is_copied_before_the_model_reuses_its_buffer() -> None:
 def test_a_full_queue_drops_and_counts_and_never_blocks() -> None:
     gate = threading.Event()
     tap = Recorder(maxsize=4, gate=gate)
-    t0 = time.perf_counter()
-    for i in range(100):
-        tap.frame(i, b"x")
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 0.5  # the caller never waited for the stalled writer
+
+    def produce() -> None:
+        for i in range(100):
+            tap.frame(i, b"x")
+
+    caller = threading.Thread(target=produce)
+    caller.start()
+    caller.join(WAIT_S)
+    # The caller finished while the writer is still held at its gate: it never waited.
+    assert not caller.is_alive() and not gate.is_set()
     assert tap.counters["dropped"] >= 90
     assert tap.counters["events"] == 100
     gate.set()

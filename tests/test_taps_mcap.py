@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import free_port
+from conftest import async_wait_until, free_port
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
@@ -101,11 +101,15 @@ def test_robot_daemon_logs_frames_decisions_explanations_commands(tmp_path: Path
             await replay_frames(
                 tmp_path / "wave.pcapng", robot, bind=("127.0.0.1", port), realtime=False
             )
-            for _ in range(600):  # the wave response runs on the servo grid
-                if rd.state.decisions and not rd.state.running and rd.servo.results:
-                    break
-                await asyncio.sleep(0.05)
-            await asyncio.sleep(0.3)  # one more heartbeat: the final servo statistics
+            await async_wait_until(  # the wave response runs on the servo grid
+                lambda: rd.state.decisions and not rd.state.running and rd.servo.results,
+                90,
+                "the wave response to finish",
+            )
+            await async_wait_until(  # the newest servo statistics have reached the taps
+                lambda: rd.servo.last_stats and rd._tap_stats is rd.servo.last_stats,
+                what="the servo statistics tapped",
+            )
         finally:
             rd.stop()
             await asyncio.wait_for(task, 30)
@@ -296,10 +300,9 @@ def test_human_daemon_logs_every_frame_it_builds(tmp_path: Path) -> None:
         d = HumanDaemon(load_human_config(cfg_path))
         task = asyncio.create_task(d.run())
         await asyncio.wait_for(d.ready.wait(), 30)
-        for _ in range(100):  # until the emulated glove has streamed a while
-            if d.builder.counters["frames"] >= 40:
-                break
-            await asyncio.sleep(0.05)
+        await async_wait_until(  # until the emulated glove has streamed a while
+            lambda: d.builder.counters["frames"] >= 40, what="40 frames"
+        )
         d.stop()
         await asyncio.wait_for(task, 30)
         return d
