@@ -94,18 +94,43 @@ class Pong:
     t3_ns: int
 
 
+#: The most parts one status answer may have (SPEC.md 5.3, ``status``).
+STATUS_MAX_PARTS: Final[int] = 8
+
+
 @dataclass(frozen=True, slots=True)
 class StatusRequest:
+    """Ask for a ``status``: a new answer (``answer`` 0), or part ``part`` of one."""
+
     TYPE: ClassVar[str] = "status_request"
+    #: Left out of the body at their defaults: a plain request encodes as in v1.0.
+    WIRE_OPTIONAL: ClassVar[frozenset[str]] = frozenset({"answer", "part"})
+    answer: int = 0
+    part: int = 1
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.part <= STATUS_MAX_PARTS:
+            raise ValueError(f"status_request.part must be 1..{STATUS_MAX_PARTS}, got {self.part}")
 
 
 @dataclass(frozen=True, slots=True)
 class Status:
-    """Counters and rates; never secrets."""
+    """Counters and rates; never secrets. One part of an answer (``part`` of ``parts``)."""
 
     TYPE: ClassVar[str] = "status"
+    WIRE_OPTIONAL: ClassVar[frozenset[str]] = frozenset({"answer", "part", "parts", "total"})
     uptime_s: float
     counters: dict[str, Scalar] = field(default_factory=dict)
+    answer: int = 0  # the answer's id, the same in all its parts (0: a one-part answer)
+    part: int = 1
+    parts: int = 1
+    total: int = 0  # counters in the whole answer (0: not said)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.parts <= STATUS_MAX_PARTS:
+            raise ValueError(f"status.parts must be 1..{STATUS_MAX_PARTS}, got {self.parts}")
+        if not 1 <= self.part <= self.parts:
+            raise ValueError(f"status.part must be 1..parts ({self.parts}), got {self.part}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -183,8 +208,11 @@ def encode_control(dgram: ControlDatagram, trailer: Trailer = CRC32) -> bytes:
     """Serialise ``dgram``; raises ``ValueError`` for values that do not fit."""
     msg = dgram.message
     body_map: dict[str, Any] = {"type": msg.TYPE}
+    optional: frozenset[str] = getattr(msg, "WIRE_OPTIONAL", frozenset())
     for f in dataclasses.fields(msg):
         value = getattr(msg, f.name)
+        if f.name in optional and value == f.default:
+            continue  # an optional field at its default stays off the wire
         if isinstance(value, float) and not math.isfinite(value):
             raise ValueError(f"{msg.TYPE}.{f.name} must be finite")
         if isinstance(value, tuple | dict) and not all(
@@ -246,6 +274,9 @@ def _check_field(cls: type[Any], name: str, hint: str, value: Any) -> Any:
             type(k) is str and type(v) in (int, float, str, bool) for k, v in value.items()
         ):
             raise DecodeError("bad_field", f"{where} must map strings to scalars")
+        # Senders refuse NaN/inf (encode_control); a received one is as bad as elsewhere.
+        if not all(math.isfinite(v) for v in value.values() if type(v) is float):
+            raise DecodeError("bad_field", f"{where} must hold finite numbers")
         return dict(value)
     raise AssertionError(f"unhandled field type {hint}")  # pragma: no cover
 
@@ -263,7 +294,10 @@ def _message_from_map(body: dict[Any, Any]) -> ControlMessage:
             continue
         kwargs[f.name] = _check_field(cls, f.name, str(f.type), body[f.name])
     # Unknown keys are ignored: a newer peer may add optional fields.
-    msg: ControlMessage = cls(**kwargs)
+    try:
+        msg: ControlMessage = cls(**kwargs)
+    except ValueError as exc:  # a field in range alone but not with the others
+        raise DecodeError("bad_field", str(exc)) from None
     return msg
 
 
@@ -298,6 +332,7 @@ def decode_control(data: bytes | memoryview, trailer: Trailer = CRC32) -> Contro
 
 __all__ = [
     "EXPLANATION_LIMITS",
+    "STATUS_MAX_PARTS",
     "ControlDatagram",
     "ControlMessage",
     "Explanation",
