@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from types import TracebackType
 from typing import BinaryIO, Final, Literal, Self
 
@@ -13,6 +13,8 @@ from hrc.errors import CaptureError
 #: Anything a reader or writer accepts as its file.
 CaptureSource = str | os.PathLike[str] | BinaryIO
 ByteOrder = Literal["little", "big"]
+#: Told what a truncated tail was, instead of an error (``warn=``).
+Warn = Callable[[str], None]
 
 #: No single record or block may claim more than this: larger lengths are corruption.
 MAX_RECORD_LEN: Final[int] = 256 * 1024 * 1024
@@ -73,11 +75,16 @@ class RecordStream:
     complete record has been yielded, so no recorded data is lost to the error.
     """
 
-    def __init__(self, source: ByteSource, *, strict: bool) -> None:
+    def __init__(self, source: ByteSource, *, strict: bool, warn: Warn | None = None) -> None:
         self._src = source
-        self.strict = strict
+        # A warning callback means the caller wants the complete records, not an error.
+        self.strict = strict and warn is None
+        self._warn = warn
         #: True once a truncated tail was met (only observable with ``strict=False``).
         self.truncated = False
+        #: What was cut and where (``truncated_block: block at offset N: ...``), for the
+        #: warning a tool prints after the complete records; "" while nothing was.
+        self.warning = ""
         self._it: Generator[CaptureRecord, None, None] | None = None
         self._closed = False
 
@@ -86,6 +93,9 @@ class RecordStream:
 
     def _truncated(self, reason: str, detail: str) -> None:
         self.truncated = True
+        self.warning = f"{reason}: {detail}"
+        if self._warn is not None:
+            self._warn(self.warning)
         if self.strict:
             raise CaptureError(reason, detail)
 

@@ -1,4 +1,5 @@
-"""IPv4/UDP packets for LINKTYPE_RAW capture records.
+"""IPv4/UDP packets for LINKTYPE_RAW capture records (other link layers and IPv6:
+hrc.capture.demux).
 
 Datagrams are captured as real IPv4/UDP packets so that Wireshark and tshark
 decode them on our port with the dissector in protocol/wireshark/.
@@ -61,12 +62,18 @@ def parse_udp(packet: bytes) -> UdpPacket:
     if vihl >> 4 != 4:
         raise CaptureError("bad_ipv4", f"IP version {vihl >> 4}")
     ihl = (vihl & 0x0F) * 4
-    if ihl < _IP.size or total > len(packet) or total < ihl + _UDP.size:
+    if ihl < _IP.size or total < ihl:
         raise CaptureError("bad_ipv4", "inconsistent IPv4 lengths")
+    if total > len(packet):
+        # The capture kept fewer bytes than the packet had (snaplen, a cut file).
+        raise CaptureError("truncated", f"IPv4 packet of {total} bytes, {len(packet)} captured")
     if proto != _PROTO_UDP:
         raise CaptureError("not_udp", f"IP protocol {proto}")
+    # Checked before the UDP header: a later fragment has none, the first an incomplete one.
     if frag & 0x3FFF:
         raise CaptureError("fragment", "IPv4 fragments are not reassembled")
+    if total < ihl + _UDP.size:
+        raise CaptureError("bad_udp", "shorter than a UDP header")
     sport, dport, ulen, _ = _UDP.unpack_from(packet, ihl)
     if ulen < _UDP.size or ihl + ulen > total:
         raise CaptureError("bad_udp", "inconsistent UDP length")

@@ -1,4 +1,5 @@
-"""Link types hrc writes into capture files (tcpdump.org LINKTYPE_* values).
+"""Link types hrc writes into capture files (tcpdump.org LINKTYPE_* values), and
+the packet link types it reads UDP datagrams from.
 
 One capture concept per link type, so a reader can dispatch on the record alone.
 """
@@ -16,6 +17,25 @@ LINKTYPE_USER0: Final[int] = 147
 LINKTYPE_USER1: Final[int] = 148
 #: Extra sensor samples (generic BLE sensors): a msgpack body (hrc.human.sensor_record).
 LINKTYPE_USER2: Final[int] = 149
+
+
+# -- link types hrc reads UDP datagrams from (hrc.capture.demux), as other tools write them
+
+#: BSD loopback: a 4-byte address family in the capturing host's byte order.
+LINKTYPE_NULL: Final[int] = 0
+#: Ethernet II (``tshark -i lo`` on Linux writes this), with or without 802.1Q tags.
+LINKTYPE_ETHERNET: Final[int] = 1
+#: Raw IP as some systems number DLT_RAW in their files (IPv4 or IPv6 by version).
+LINKTYPE_RAW_DLT: Final[int] = 12
+#: OpenBSD loopback: like NULL, the family in network byte order.
+LINKTYPE_LOOP: Final[int] = 108
+#: Linux "cooked" capture v1 (``-i any``): a 16-byte pseudo header.
+LINKTYPE_LINUX_SLL: Final[int] = 113
+#: Raw IPv4 only, raw IPv6 only.
+LINKTYPE_IPV4: Final[int] = 228
+LINKTYPE_IPV6: Final[int] = 229
+#: Linux "cooked" capture v2 (newer ``-i any``): a 20-byte pseudo header.
+LINKTYPE_LINUX_SLL2: Final[int] = 276
 
 
 class LinkType(enum.IntEnum):

@@ -7,7 +7,7 @@ import os
 from collections.abc import Iterator
 from typing import NamedTuple
 
-from hrc.capture._stream import ByteSource, CaptureSource
+from hrc.capture._stream import ByteSource, CaptureSource, Warn
 from hrc.capture.pcap import PcapReader, pcap_magic
 from hrc.capture.pcapng import SHB_TYPE_BYTES, PcapngReader
 from hrc.errors import CaptureError
@@ -29,13 +29,18 @@ def sniff_format(head: bytes) -> CaptureFormat | None:
     return None
 
 
-def open_capture(source: CaptureSource, *, strict: bool = True) -> CaptureReader:
+def open_capture(
+    source: CaptureSource, *, strict: bool = True, warn: Warn | None = None
+) -> CaptureReader:
     """A reader for a pcap (either byte order, µs or ns) or pcapng file.
 
     The result iterates ``CaptureRecord``s and is a context manager; a file it
     opened is closed when iteration ends. Anything that is not a capture raises
     ``CaptureError("unknown_format")``: raw serial dumps carry no timestamps and
     are read with ``iter_raw_chunks`` instead.
+
+    A truncated last record (a recorder killed, a full disk) raises after the
+    complete records, or with ``warn`` ends them and calls ``warn(message)``.
     """
     src = ByteSource(source)
     try:
@@ -43,9 +48,9 @@ def open_capture(source: CaptureSource, *, strict: bool = True) -> CaptureReader
         src.unread(head)
         fmt = sniff_format(head)
         if fmt is CaptureFormat.PCAP:
-            return PcapReader(src, strict=strict)
+            return PcapReader(src, strict=strict, warn=warn)
         if fmt is CaptureFormat.PCAPNG:
-            return PcapngReader(src, strict=strict)
+            return PcapngReader(src, strict=strict, warn=warn)
         if len(head) < 4:
             raise CaptureError("truncated_header", f"file is {len(head)} bytes")
         raise CaptureError(

@@ -18,6 +18,7 @@ from hrc.capture._stream import (
     CaptureSource,
     RecordSink,
     RecordStream,
+    Warn,
     WriteItem,
     as_source,
     clip,
@@ -58,11 +59,14 @@ class PcapReader(RecordStream):
     The header is read (and checked) on construction. Every defect raises
     ``CaptureError``; a truncated last record is raised only after all complete
     records were yielded, or, with ``strict=False``, ends iteration quietly and
-    sets ``truncated``.
+    sets ``truncated`` and ``warning``; ``warn`` (implies ``strict=False``) is
+    also called with the warning.
     """
 
-    def __init__(self, file: CaptureSource | ByteSource, *, strict: bool = True) -> None:
-        super().__init__(as_source(file), strict=strict)
+    def __init__(
+        self, file: CaptureSource | ByteSource, *, strict: bool = True, warn: Warn | None = None
+    ) -> None:
+        super().__init__(as_source(file), strict=strict, warn=warn)
         try:
             self._read_header()
         except BaseException:

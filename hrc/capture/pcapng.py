@@ -21,6 +21,7 @@ from hrc.capture._stream import (
     CaptureSource,
     RecordSink,
     RecordStream,
+    Warn,
     WriteItem,
     as_source,
     clip,
@@ -94,13 +95,16 @@ class PcapngReader(RecordStream):
     ``interfaces`` lists the current section's interfaces, ``byte_order`` its
     byte order. Defects raise ``CaptureError``; a truncated last block is
     raised only after all complete records were yielded, or, with
-    ``strict=False``, ends iteration quietly and sets ``truncated``.
+    ``strict=False``, ends iteration quietly and sets ``truncated`` and
+    ``warning``; ``warn`` (implies ``strict=False``) is also called with it.
     SPBs carry no timestamp: their records reuse the latest timestamp seen in
     the section (0 before any), which keeps replay order monotonic.
     """
 
-    def __init__(self, file: CaptureSource | ByteSource, *, strict: bool = True) -> None:
-        super().__init__(as_source(file), strict=strict)
+    def __init__(
+        self, file: CaptureSource | ByteSource, *, strict: bool = True, warn: Warn | None = None
+    ) -> None:
+        super().__init__(as_source(file), strict=strict, warn=warn)
         self.interfaces: list[Interface] = []
         self.byte_order: ByteOrder = "little"
         self._last_t_ns = 0

@@ -46,6 +46,16 @@ def print_json(obj: Any) -> None:
     sys.stdout.write(json.dumps(obj, separators=(", ", ": ")) + "\n")
 
 
+def warn_truncated(prog: str, path: str, warning: str, kept: str) -> None:
+    """The stderr line for a capture that ends mid-record (a full disk, a killed
+    recorder); ``kept`` says what was read before it (``"120 records"``)."""
+    print(
+        f"{prog}: warning: {path}: {warning}: the capture ends mid-record (cut short, e.g. by"
+        f" a full disk); everything before it was read ({kept})",
+        file=sys.stderr,
+    )
+
+
 def _parse_port(text: str, *, allow_zero: bool) -> int:
     low = 0 if allow_zero else 1
     try:

@@ -10,7 +10,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hrc.cli import human_ops, human_security
-from hrc.cli.common import base_parser, print_json, run_main
+from hrc.cli.common import base_parser, port, print_json, run_main, warn_truncated
+from hrc.errors import CaptureError, NothingFoundError
 from hrc.taps.config import add_tap_arguments, apply_tap_arguments
 
 
@@ -20,12 +21,21 @@ def _cmd_decode_glove(args: argparse.Namespace) -> int:
 
     framer = GloveFramer(silence_s=args.silence_ms / 1e3)
     raw = True if args.raw else None
+    cut: list[str] = []
+    frames = 0
     try:
-        for d in decode_glove_file(args.capture, framer, raw=raw):
+        for d in decode_glove_file(args.capture, framer, raw=raw, warn=cut.append):
+            frames += 1
             print_json({"t": d.t, "pressure": list(d.frame.pressures)})
+    except CaptureError as exc:
+        if exc.reason == "no_glove_records":  # read fine, holds nothing to decode: exit 1
+            raise NothingFoundError(str(exc.detail)) from None
+        raise
     finally:
         if args.stats:
             print(framer.counters.as_dict(), file=sys.stderr)
+        for w in cut:
+            warn_truncated("hrc-human", args.capture, w, f"{frames} glove frames")
     return 0
 
 
@@ -188,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("status", help="ask a running daemon for its counters (CONTROL status)")
     st.add_argument("--config", help="read the daemon's address from its configuration")
     st.add_argument("--host", default="127.0.0.1")
-    st.add_argument("--port", type=int, default=47700)
+    st.add_argument("--port", type=port, default=47700)
     st.add_argument(
         "--key", metavar="FILE", help="the daemon's key file (default: its config's key_file)"
     )

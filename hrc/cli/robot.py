@@ -20,36 +20,67 @@ from hrc.cli import (
     robot_taps,
     robot_train,
 )
-from hrc.cli.common import base_parser, print_json, run_main
-from hrc.errors import DecodeError
+from hrc.cli.common import (
+    base_parser,
+    port,
+    port_or_zero,
+    print_json,
+    run_main,
+    warn_truncated,
+)
+from hrc.errors import DecodeError, NothingFoundError, TransportError
 from hrc.taps.config import add_tap_arguments, apply_tap_arguments
 from hrc.wire.trailer import Trailer
 
 _KEY_HELP = (
     "verify MAC datagrams with this key file; without it they are decoded and"
-    ' marked "check": "unverified"'
+    ' marked "check": "unverified". With a key, a CRC-32 datagram is "valid": false'
+    ' ("not_authenticated")'
 )
 
 
 def datagram_json(data: bytes, key: Trailer | None = None) -> dict[str, Any]:
-    """One datagram as JSON; ``check`` says ``crc32``, ``mac`` (verified with ``key``)
-    or ``unverified`` (a MAC trailer and no key: decoded, sender not authenticated)."""
+    """One datagram as JSON, never an exception.
+
+    ``check`` says ``crc32``, ``mac`` (verified with ``key``) or ``unverified``
+    (a MAC trailer and no key: decoded, sender not authenticated);
+    ``authenticated`` is true only for a verified MAC. With a ``key``, only
+    authenticated datagrams are ``valid``: a CRC-32 one is decoded but marked
+    ``"valid": false, "reason": "not_authenticated"`` (the daemons drop it too).
+    A datagram that does not decode is ``valid: false`` with its ``reason``.
+    """
     from hrc.wire import ControlDatagram, TrailerKind  # noqa: PLC0415
     from hrc.wire.jsonform import control_json, frame_json  # noqa: PLC0415
-    from hrc.wire.observe import decode_observed  # noqa: PLC0415
+    from hrc.wire.observe import Check, decode_observed  # noqa: PLC0415
+
+    def invalid(reason: str, detail: str) -> dict[str, Any]:
+        return {
+            "valid": False,
+            "reason": reason,
+            "detail": detail,
+            "size": len(data),
+            "authenticated": False,
+        }
 
     try:
         seen = decode_observed(data, key)
+        d, kind = seen.datagram, TrailerKind(data[5])
+        if isinstance(d, ControlDatagram):
+            out = control_json(d, data, "", canonical=True, trailer_kind=kind)
+        else:
+            out = frame_json(d, data, "", kind)
     except DecodeError as exc:
-        return {"valid": False, "reason": exc.reason, "detail": exc.detail, "size": len(data)}
-    d, kind = seen.datagram, TrailerKind(data[5])
-    if isinstance(d, ControlDatagram):
-        out = control_json(d, data, "", canonical=True, trailer_kind=kind)
-    else:
-        out = frame_json(d, data, "", kind)
+        return invalid(exc.reason, exc.detail)
+    except ValueError as exc:  # decoded, but a value JSON cannot carry (a decoder gap)
+        return invalid("unrepresentable", str(exc))
     for k in ("description", "canonical"):
         out.pop(k, None)
     out["check"] = str(seen.check)
+    out["authenticated"] = seen.check is Check.MAC
+    if key is not None and seen.check is not Check.MAC:
+        out["valid"] = False
+        out["reason"] = "not_authenticated"
+        out["detail"] = f"{seen.check} trailer: a key was given and the sender is not authenticated"
     return out
 
 
@@ -59,24 +90,35 @@ def _key_arg(args: argparse.Namespace) -> Trailer | None:
     return key_file_trailer(args.key) if args.key else None
 
 
+def _is_hrc(payload: bytes) -> bool:
+    from hrc.wire.constants import MAGIC  # noqa: PLC0415
+
+    return payload[:2] == MAGIC
+
+
 def _cmd_decode_udp(args: argparse.Namespace) -> int:
-    from hrc.capture import LINKTYPE_RAW, open_capture  # noqa: PLC0415
-    from hrc.capture.ipv4 import parse_udp  # noqa: PLC0415
+    from hrc.capture import open_capture  # noqa: PLC0415
+    from hrc.capture.demux import UdpDemux, endpoint  # noqa: PLC0415
 
     key = _key_arg(args)
-    for rec in open_capture(args.capture):
-        if rec.linktype != LINKTYPE_RAW:
-            continue
-        try:
-            pkt = parse_udp(rec.data)
-        except DecodeError:
-            continue
-        if args.port and args.port not in (pkt.sport, pkt.dport):
-            continue
-        print_json(
-            {"t": rec.t, "src": f"{pkt.src}:{pkt.sport}", "dst": f"{pkt.dst}:{pkt.dport}"}
-            | datagram_json(pkt.payload, key)
-        )
+    demux = UdpDemux()
+    found = 0
+    cut: list[str] = []
+    with open_capture(args.capture, warn=cut.append) as reader:
+        for rec in reader:
+            pkt = demux.feed(rec)
+            if pkt is None or (args.port and args.port not in (pkt.sport, pkt.dport)):
+                continue
+            found += _is_hrc(pkt.payload)
+            where = {"t": rec.t, "src": endpoint(pkt.src, pkt.sport)}
+            where["dst"] = endpoint(pkt.dst, pkt.dport)
+            print_json(where | datagram_json(pkt.payload, key))
+    stats = demux.stats
+    for w in cut:
+        warn_truncated("hrc-robot", args.capture, w, f"{stats.packets} records")
+    if not found:
+        port = f" to or from port {args.port}" if args.port else ""
+        raise NothingFoundError(f"no hrc datagrams{port} in {args.capture} ({stats.describe()})")
     return 0
 
 
@@ -85,17 +127,23 @@ class _Printer(asyncio.DatagramProtocol):
         self.key = key
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        print_json({"src": f"{addr[0]}:{addr[1]}"} | datagram_json(data, self.key))
+        from hrc.capture.demux import endpoint  # noqa: PLC0415
+
+        print_json({"src": endpoint(addr[0], addr[1])} | datagram_json(data, self.key))
         sys.stdout.flush()
 
 
-async def _listen(
-    host: str, port: int, seconds: float | None, key: Trailer | None = None
-) -> None:
+async def _listen(host: str, port: int, seconds: float | None, key: Trailer | None = None) -> None:
     loop = asyncio.get_running_loop()
-    transport, _ = await loop.create_datagram_endpoint(
-        lambda: _Printer(key), local_addr=(host, port)
-    )
+    try:
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _Printer(key), local_addr=(host, port)
+        )
+    except OSError as exc:
+        from hrc.capture.demux import endpoint  # noqa: PLC0415
+
+        why = exc.strerror or str(exc)
+        raise TransportError(f"cannot bind UDP {endpoint(host, port)}: {why}") from None
     try:
         await asyncio.sleep(seconds if seconds is not None else float("inf"))
     finally:
@@ -172,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--config", required=True, help="robot daemon configuration (TOML)")
     r.add_argument("--arm", choices=("sim", "xarm"), help="override [arm] kind")
     r.add_argument("--arm-host", help="override [arm] host (the xArm, or hrc-robot sim-arm)")
-    r.add_argument("--arm-port", type=int, help="override [arm] control_port")
+    r.add_argument("--arm-port", type=port, help="override [arm] control_port")
     r.add_argument(
         "--dashboard", metavar="ADDR", help="serve the dashboard at HOST:PORT ([dashboard] bind)"
     )
@@ -183,13 +231,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.set_defaults(func=_cmd_demo)
     d = sub.add_parser("decode-udp", help="decode hrc datagrams in a pcap/pcapng to JSON lines")
-    d.add_argument("capture", help="capture with IPv4/UDP records (link type 101)")
-    d.add_argument("--port", type=int, default=0, help="only datagrams to or from this port")
+    d.add_argument(
+        "capture",
+        help="pcap/pcapng with UDP over IPv4/IPv6: raw IP, Ethernet, Linux cooked, loopback",
+    )
+    d.add_argument(
+        "--port", type=port_or_zero, default=0, help="only datagrams to or from this port"
+    )
     d.add_argument("--key", metavar="FILE", help=_KEY_HELP)
     d.set_defaults(func=_cmd_decode_udp)
     listen = sub.add_parser("listen", help="print every hrc datagram received on a UDP port")
     listen.add_argument("--host", default="127.0.0.1")
-    listen.add_argument("--port", type=int, required=True)
+    listen.add_argument("--port", type=port, required=True)
     listen.add_argument("--seconds", type=float, help="stop after this long")
     listen.add_argument("--key", metavar="FILE", help=_KEY_HELP)
     listen.set_defaults(func=_cmd_listen)

@@ -6,7 +6,8 @@ import argparse
 import sys
 from typing import Any
 
-from hrc.errors import ConfigError
+from hrc.cli.common import warn_truncated
+from hrc.errors import ConfigError, NothingFoundError
 
 
 def _cmd_capture_to_mcap(args: argparse.Namespace) -> int:
@@ -20,7 +21,10 @@ def _cmd_capture_to_mcap(args: argparse.Namespace) -> int:
     from hrc.security import key_file_trailer  # noqa: PLC0415
 
     key = key_file_trailer(args.key) if args.key else None
-    counts = capture_to_mcap(args.capture, out, key)
+    cut: list[str] = []
+    counts = capture_to_mcap(args.capture, out, key, warn=cut.append)
+    for w in cut:
+        warn_truncated("hrc-robot", args.capture, w, f"{counts['records']} records")
     topics = {k: v for k, v in sorted(counts.items()) if k.startswith("/")}
     other = {k: v for k, v in sorted(counts.items()) if not k.startswith("/")}
     print(f"{out}: " + ", ".join(f"{k} {v}" for k, v in topics.items()))
@@ -32,6 +36,11 @@ def _cmd_capture_to_mcap(args: argparse.Namespace) -> int:
         )
     if other:
         print("  " + ", ".join(f"{k} {v}" for k, v in other.items()), file=sys.stderr)
+    if not topics:
+        raise NothingFoundError(
+            f"no hrc records in {args.capture} ({counts['records']} records read):"
+            f" {out} holds no message"
+        )
     return 0
 
 

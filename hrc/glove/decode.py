@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from hrc.capture import LINKTYPE_USER0, iter_raw_chunks, open_capture, sniff_format
+from hrc.capture._stream import Warn
 from hrc.errors import CaptureError
 from hrc.glove.framer import GloveFramer
 from hrc.glove.message import GloveFrame
@@ -25,12 +26,18 @@ def is_capture(path: str | os.PathLike[str]) -> bool:
 
 
 def decode_glove_file(
-    path: str | os.PathLike[str], framer: GloveFramer | None = None, *, raw: bool | None = None
+    path: str | os.PathLike[str],
+    framer: GloveFramer | None = None,
+    *,
+    raw: bool | None = None,
+    warn: Warn | None = None,
 ) -> Iterator[DecodedFrame]:
     """Frames of a glove capture (pcap/pcapng, link type 147) or raw byte dump.
 
     A capture's records are reads with their timestamps, so the framer uses the
     silences between bursts; a raw dump has no timing (see docs/glove-framing.md).
+    ``warn``: told about a truncated last record, which then ends the reads
+    instead of raising ``CaptureError``.
     """
     framer = framer or GloveFramer()
     if raw is None:
@@ -44,7 +51,7 @@ def decode_glove_file(
         return
     ends: list[tuple[int, float]] = []  # (stream offset after the read, its time)
     total = 0
-    for rec in open_capture(path):
+    for rec in open_capture(path, warn=warn):
         if rec.linktype != LINKTYPE_USER0:
             continue  # other streams in a pcapng session capture
         total += len(rec.data)

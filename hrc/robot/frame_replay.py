@@ -20,8 +20,8 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from hrc.capture import LINKTYPE_RAW, CaptureRecord, open_capture
-from hrc.capture.ipv4 import parse_udp
+from hrc.capture import CaptureRecord, open_capture
+from hrc.capture.demux import PACKET_LINKTYPES, UdpDemux
 from hrc.capture.replay import areplay
 from hrc.errors import DecodeError, HrcError, TransportError
 from hrc.wire import FrameDatagram, Trailer
@@ -35,6 +35,8 @@ class ReplayStats:
     received: int = 0  # datagrams the robot daemon sent to the "human daemon"
     unverified: int = 0  # MAC FRAMEs replayed without a key to check them
     bad_trailer: int = 0  # MAC FRAMEs a given key rejected (not replayed)
+    #: The capture ended mid-record (a full disk): what was cut; "" if it ended cleanly.
+    truncated: str = ""
 
 
 def capture_frames(
@@ -47,15 +49,22 @@ def capture_frames(
     """(record, FRAME datagram) for each FRAME the human daemon sent in ``path``;
     ``human_port`` None = the source port of the first FRAME. CRC-32 and MAC
     FRAMEs both count; ``key`` verifies MAC ones; ``stats`` counts what was
-    unverified or rejected."""
+    unverified or rejected. Any link layer hrc.capture.demux reads will do; a
+    truncated last record ends the FRAMEs (``stats.truncated`` says so)."""
     st = stats if stats is not None else ReplayStats()
     port = human_port
-    with open_capture(path) as reader:
+    demux = UdpDemux()
+
+    def cut(warning: str) -> None:
+        st.truncated = warning
+
+    with open_capture(path, warn=cut) as reader:
         for rec in reader:
-            if rec.linktype != LINKTYPE_RAW:
+            pkt = demux.feed(rec)
+            if pkt is None:
+                st.skipped += rec.linktype in PACKET_LINKTYPES  # glove/mocap: not skipped
                 continue
             try:
-                pkt = parse_udp(rec.data)
                 seen = decode_observed(pkt.payload, key)
             except DecodeError as exc:
                 if exc.reason in {"bad_trailer", "unknown_key"} and key is not None:

@@ -3,8 +3,9 @@
 Every record of a pcap/pcapng session capture (docs/captures.md) becomes a
 message on the channels the daemons' MCAP tap writes: glove reads (link type
 147) go through a fresh ``GloveFramer`` exactly as live and each verified frame
-is a ``/hrc/glove`` message; mocap records (148) are ``/hrc/mocap``; IPv4/UDP
-datagrams (101) are decoded: FRAMEs on ``/hrc/frame``, CONTROL on
+is a ``/hrc/glove`` message; mocap records (148) are ``/hrc/mocap``; UDP
+datagrams (IPv4 packets, 101, or any link layer hrc.capture.demux reads:
+Ethernet, Linux cooked, loopback, IPv6) are decoded: FRAMEs on ``/hrc/frame``, CONTROL on
 ``/hrc/control``, and an explanation CONTROL also on ``/hrc/explanation`` (and
 ``/hrc/decision`` for its decision events). Times are the capture's (Unix ns).
 What cannot be decoded is counted per reason, never fatal. MAC-trailed
@@ -21,8 +22,9 @@ from collections import Counter
 from typing import Any
 
 from hrc import __version__
-from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, LINKTYPE_USER1, open_capture
-from hrc.capture.ipv4 import parse_udp
+from hrc.capture import LINKTYPE_USER0, LINKTYPE_USER1, CaptureRecord, open_capture
+from hrc.capture._stream import Warn
+from hrc.capture.demux import PACKET_LINKTYPES, endpoint, udp_from_link
 from hrc.errors import DecodeError
 from hrc.fingers import FINGERS
 from hrc.glove.framer import GloveFramer
@@ -62,11 +64,18 @@ def _control_message(src: str, dst: str, d: ControlDatagram) -> dict[str, Any]:
 
 
 def capture_to_mcap(
-    capture: str | os.PathLike[str], out: str | os.PathLike[str], key: Trailer | None = None
+    capture: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    key: Trailer | None = None,
+    *,
+    warn: Warn | None = None,
 ) -> Counter[str]:
     """Write ``capture`` as an MCAP log at ``out``; the counts per topic and per defect.
 
     ``key``: a ``MacTrailer`` to verify MAC datagrams with (``--key FILE``).
+    Datagrams are read from any link layer hrc.capture.demux reads. A truncated
+    last record (a full disk) ends the log, is counted ``truncated`` and passed
+    to ``warn``: every complete record before it is in the log.
     """
     counts: Counter[str] = Counter()
     ctx = TapContext(
@@ -75,7 +84,13 @@ def capture_to_mcap(
         metadata={"source": {"capture": os.fspath(capture), "converter": f"hrc {__version__}"}},
     )
     framer = GloveFramer()
-    with open_capture(capture) as reader:
+
+    def cut(warning: str) -> None:
+        counts["truncated"] += 1
+        if warn is not None:
+            warn(warning)
+
+    with open_capture(capture, warn=cut) as reader:
         log = McapLog(out, ctx, offset_ns=0)
         try:
             for rec in reader:
@@ -95,8 +110,8 @@ def capture_to_mcap(
                         counts[f"bad_mocap_{exc.reason}"] += 1
                         continue
                     log.write("/hrc/mocap", rec.t_ns, mocap_message(sample))
-                elif rec.linktype == LINKTYPE_RAW:
-                    _datagram(log, rec.t_ns, rec.data, counts, key)
+                elif rec.linktype in PACKET_LINKTYPES:
+                    _datagram(log, rec, counts, key)
                 else:
                     counts["other_linktype"] += 1
         finally:
@@ -106,11 +121,10 @@ def capture_to_mcap(
     return counts
 
 
-def _datagram(
-    log: McapLog, t_ns: int, packet: bytes, counts: Counter[str], key: Trailer | None
-) -> None:
+def _datagram(log: McapLog, rec: CaptureRecord, counts: Counter[str], key: Trailer | None) -> None:
+    t_ns = rec.t_ns
     try:
-        pkt = parse_udp(packet)
+        pkt = udp_from_link(rec.linktype, rec.data)
         seen = decode_observed(pkt.payload, key)
     except DecodeError as exc:
         counts[f"invalid_{exc.reason}"] += 1
@@ -123,7 +137,7 @@ def _datagram(
     if isinstance(d, FrameDatagram):
         log.write("/hrc/frame", t_ns, frame_message(d))
         return
-    src, dst = f"{pkt.src}:{pkt.sport}", f"{pkt.dst}:{pkt.dport}"
+    src, dst = endpoint(pkt.src, pkt.sport), endpoint(pkt.dst, pkt.dport)
     log.write("/hrc/control", t_ns, _control_message(src, dst, d))
     msg = d.message
     if isinstance(msg, Explanation):
