@@ -16,19 +16,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hrc.cli.common import print_json
+from hrc.cli.common import port_or_zero, print_json
 
 
 def _report_ports(text: str) -> tuple[int, int, int]:
     parts = text.split(",")
     if len(parts) != 3:
         raise argparse.ArgumentTypeError("give three ports: NORMAL,RICH,REAL")
-    try:
-        ports = tuple(int(p) for p in parts)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"not a port list: {text!r}") from exc
-    if any(not 0 <= p <= 65535 for p in ports):
-        raise argparse.ArgumentTypeError("ports are 0..65535")
+    ports = tuple(port_or_zero(p.strip()) for p in parts)
     return ports[0], ports[1], ports[2]
 
 
@@ -116,9 +111,7 @@ def _cmd_bench_xarm(args: argparse.Namespace) -> int:
 
 def register(sub: Any, bench: Any) -> None:
     """Add this topic's subcommands to ``sub`` and its benchmarks to ``bench``."""
-    b = bench.add_parser(
-        "xarm", help="set_servo_angle_j through the real SDK against the emulator"
-    )
+    b = bench.add_parser("xarm", help="set_servo_angle_j through the real SDK against the emulator")
     b.add_argument("--commands", type=int, default=2000)
     b.add_argument("--json", help="write the results as JSON here")
     b.set_defaults(func=_cmd_bench_xarm)
@@ -128,7 +121,7 @@ def register(sub: Any, bench: Any) -> None:
         description="Emulated xArm 6 controller: control port, report ports, command recording.",
     )
     s.add_argument("--host", default="127.0.0.1", help="address to listen on")
-    s.add_argument("--port", type=int, default=502, help="control port (0: a free port)")
+    s.add_argument("--port", type=port_or_zero, default=502, help="control port (0: a free port)")
     s.add_argument(
         "--report-ports",
         type=_report_ports,

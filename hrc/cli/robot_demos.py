@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
+from hrc.cli.common import port
 from hrc.errors import ConfigError
 from hrc.taps.config import add_tap_arguments
 
@@ -320,7 +321,7 @@ def register(sub: Any, bench: Any) -> None:
     r.add_argument("--gesture", required=True, help="what the person demonstrates")
     r.add_argument("--out", required=True, help="the demonstration folder to create")
     r.add_argument("--config", help="robot.toml: [network] and [arm] (default: sim, local)")
-    r.add_argument("--human-port", type=int, default=47700, help="without --config")
+    r.add_argument("--human-port", type=port, default=47700, help="without --config")
     r.add_argument("--seconds", type=float, help="stop after this long (default: Enter)")
     r.add_argument("--script", help="sim arm: the response ProMP whose mean it follows")
     r.add_argument("--script-delay", type=float, default=1.0, help="sim arm: s before moving")

@@ -13,7 +13,7 @@ import ipaddress
 import json
 from typing import Any
 
-from hrc.cli.common import print_json
+from hrc.cli.common import port, print_json
 from hrc.errors import ConfigError, TransportError
 
 
@@ -113,7 +113,7 @@ def register(sub: Any, bench: Any) -> None:
     st = sub.add_parser("status", help="ask a running robot daemon (CONTROL status, JSON)")
     st.add_argument("--config", help="read the daemon's address from its configuration")
     st.add_argument("--host", default="127.0.0.1")
-    st.add_argument("--port", type=int, help="the daemon's UDP port (network.bind_port)")
+    st.add_argument("--port", type=port, help="the daemon's UDP port (network.bind_port)")
     st.add_argument(
         "--key", metavar="FILE", help="the daemon's key file (default: its config's key_file)"
     )
