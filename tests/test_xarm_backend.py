@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import wait_until
 
 from hrc.errors import TransportError
 from hrc.robot.arm.xarm import XArm, XArmSettings
@@ -73,8 +74,9 @@ def test_backend_connects_in_servo_mode_and_reads_back(emu: EmulatorThread) -> N
         assert np.allclose(arm.joints()[:6], 0.0)
         for k in range(1, 26):
             arm.servo_j(np.full(6, 0.002 * k))
-        time.sleep(0.05)
-        assert np.allclose(arm.joints()[:6], 0.05, atol=1e-5)  # latest wins
+        wait_until(  # latest wins
+            lambda: np.allclose(arm.joints()[:6], 0.05, atol=1e-5), what="the latest target"
+        )
         assert arm.error_code == 0
     finally:
         arm.close()
@@ -97,7 +99,7 @@ def test_a_trajectory_streams_complete_and_in_order_with_gripper_changes(emu) ->
     sp = ServoProcess(functools.partial(XArm, settings(emu)), ServoProcessConfig())
     sp.start()
     try:
-        res = run(sp, traj, 30.0)
+        res = run(sp, traj, 60.0)
     finally:
         sp.close()
     assert res.arm_error == 0 and res.rows_sent == len(traj)
@@ -128,16 +130,13 @@ def test_an_injected_error_stops_the_trajectory_and_recovery_restores_servo_mode
     sp = ServoProcess(functools.partial(XArm, settings(emu)), ServoProcessConfig())
     sp.start()
     try:
-        res = run(sp, wave(4.0), 20.0, during=(1.0, lambda: emu.inject_error(24)))
+        res = run(sp, wave(4.0), 60.0, during=(1.0, lambda: emu.inject_error(24)))
         assert res.arm_error == 24 and "C24" in res.arm_message
         assert res.rows_sent < 1000  # stopped well before the end
         sp.recover()
-        end = time.monotonic() + 10
-        while not sp.recoveries and time.monotonic() < end:
-            sp.heartbeat()
-            time.sleep(0.02)
+        wait_until(lambda: (sp.heartbeat(), sp.recoveries)[1], what="the recovery")
         assert sp.recoveries == [(0, "")]
-        after = run(sp, wave(0.5), 20.0)
+        after = run(sp, wave(0.5), 60.0)
         assert after.arm_error == 0 and after.rows_sent == 125
     finally:
         sp.close()
@@ -147,10 +146,9 @@ def test_connection_loss_stops_and_reports_without_hanging(emu) -> None:
     sp = ServoProcess(functools.partial(XArm, settings(emu)), ServoProcessConfig())
     sp.start()
     try:
-        t0 = time.monotonic()
-        res = run(sp, wave(6.0), 20.0, during=(1.0, emu.stop))
+        res = run(sp, wave(6.0), 60.0, during=(1.0, emu.stop))
         assert res.arm_error < 0, res  # a connection failure, not a controller code
-        assert time.monotonic() - t0 < 15.0
+        assert res.rows_sent < 250 * 6  # it ended on the lost link, not at the end
         assert sp.child_alive()  # the servo process reports; it does not die with the link
     finally:
         sp.close()

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from conftest import wait_until
 
 from hrc.cli.robot import main
 from hrc.xarm import uds_files, wire
@@ -53,10 +54,8 @@ def ask(sock: socket.socket, trans_id: int, code: int, payload: bytes = b"") -> 
     return wire.decode_reply(data)[4]
 
 
-def wait_file(path: Path, timeout_s: float = 5.0) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end and not path.exists():
-        time.sleep(0.02)
+def wait_file(path: Path) -> None:
+    wait_until(path.exists, what=f"{path} to be written")
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".npz"])

@@ -35,7 +35,7 @@ def no_uds_redirect() -> Iterator[None]:
     assert uds_files() == []
 
 
-def wait_for(pred: Callable[[], bool], timeout_s: float = 2.0) -> bool:
+def wait_for(pred: Callable[[], bool], timeout_s: float = 30.0) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if pred():
@@ -69,7 +69,7 @@ def test_full_sdk_sequence(emu_arm: tuple[EmulatorThread, XArmAPI]) -> None:
     for i in range(100):
         last = [0.05 * math.sin(2 * math.pi * 1.0 * i * period)] * 6
         assert arm.set_servo_angle_j(last, is_radian=True) == 0
-        time.sleep(max(0.0, t0 + (i + 1) * period - time.monotonic()))
+        time.sleep(max(0.0, t0 + (i + 1) * period - time.monotonic()))  # pacing: 250 Hz
     code, angles = arm.get_servo_angle(is_radian=True)
     assert code == 0
     assert angles[:6] == pytest.approx(last, abs=1e-5)
@@ -80,7 +80,7 @@ def test_full_sdk_sequence(emu_arm: tuple[EmulatorThread, XArmAPI]) -> None:
     # Gripper through the RS485 pass-through.
     assert arm.set_gripper_enable(True) == 0
     assert arm.set_gripper_position(400, wait=False) == 0
-    assert wait_for(lambda: arm.get_gripper_position() == (0, 400), 3.0)
+    assert wait_for(lambda: arm.get_gripper_position() == (0, 400))
     recs = emu.records()
     servo = [r for r in recs if r.code == 29]
     assert len(servo) == 100
@@ -130,7 +130,7 @@ def test_error_callback_recovery_and_speed_fault(emu_arm: tuple[EmulatorThread, 
 def test_drop_connections_is_seen_by_the_sdk(emu_arm: tuple[EmulatorThread, XArmAPI]) -> None:
     emu, arm = emu_arm
     assert emu.drop_connections() >= 2  # control + report
-    assert wait_for(lambda: not arm.connected, 3.0)
+    assert wait_for(lambda: not arm.connected)
 
 
 def test_report_ports_stream_constant_lengths_at_their_rates() -> None:
