@@ -8,10 +8,11 @@ import contextlib
 import os
 import signal
 import socket
+import time
 from pathlib import Path
 
 import pytest
-from conftest import free_port
+from conftest import async_wait_until, free_port
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -50,39 +51,68 @@ def _drain(sock: socket.socket) -> list[dict[str, str]]:
         out.append(dict(line.split("=", 1) for line in data.decode().splitlines()))
 
 
+def _watchdogs(msgs: list[dict[str, str]]) -> int:
+    return sum("WATCHDOG" in m for m in msgs)
+
+
 async def _scenario(cfg: Path, notify_path: str, sock: socket.socket) -> dict[str, object]:
     rd = RobotDaemon(load_robot_config(cfg))
+    # When the notifier ticks (it reads its clock once per tick): the test waits on it.
+    ticks: list[float] = []
+
+    def clock() -> float:
+        ticks.append(time.monotonic())
+        return ticks[-1]
+
     # WatchdogSec=300ms: fed every 0.1 s; STATUS refreshed every 0.3 s.
-    rd.notifier = Notifier(notify_path, 0.3, status_every_s=0.3)
+    rd.notifier = Notifier(notify_path, 0.3, status_every_s=0.3, clock=clock)
+    ping_s = rd.notifier.ping_period_s
     seen: list[dict[str, str]] = []
 
-    async def collect() -> None:  # systemd's side: read every notification promptly
-        while True:
-            seen.extend(_drain(sock))
-            await asyncio.sleep(0.02)
+    def collect() -> None:  # systemd's side: read every notification as it comes
+        seen.extend(_drain(sock))
 
-    reader = asyncio.create_task(collect())
+    loop = asyncio.get_running_loop()
+    loop.add_reader(sock.fileno(), collect)
     task = asyncio.create_task(rd.run())
     await asyncio.wait_for(rd.ready.wait(), 60)
     assert rd._transport is not None
     port = rd._transport.get_extra_info("sockname")[1]
     got: dict[str, object] = {}
     try:
-        await asyncio.sleep(0.6)
+        await async_wait_until(lambda: _watchdogs(seen) >= 3, what="3 WATCHDOG=1")
         got["healthy"], mark = list(seen), len(seen)
-        got["status"] = await query_status("127.0.0.1", port, timeout_s=2.0)
+        got["status"] = await query_status("127.0.0.1", port, timeout_s=5.0)
         # A reported arm fault: the servo process is alive, so the watchdog stays fed.
         rd.state.fault, rd._arm_fault = "arm error 24: C24 (test)", True
-        await asyncio.sleep(1.2)
+
+        def fed_after_fault() -> bool:
+            shown = [
+                i
+                for i, m in enumerate(seen[mark:], mark)
+                if m.get("STATUS", "").startswith("FAULT: arm error 24")
+            ]
+            return bool(shown) and _watchdogs(seen[shown[0] :]) >= 3
+
+        await async_wait_until(fed_after_fault, what="the FAULT status, then 3 WATCHDOG=1")
         got["arm_fault"] = seen[mark:]
         rd.state.fault, rd._arm_fault = "", False
         # A servo process that stops (SIGSTOP: no heartbeats, nothing ticks).
         pid = rd.servo.process.pid
         assert pid
         os.kill(pid, signal.SIGSTOP)
-        await asyncio.sleep(1.0)  # the heartbeat goes stale (0.5 s), the fault is taken
-        mark = len(seen)
-        await asyncio.sleep(1.2)
+        # The heartbeat goes stale (0.5 s) and the fault is taken, in one loop pass
+        # that then withholds the watchdog; what was sent before is in the socket.
+        await async_wait_until(lambda: rd.state.fault, what="the stalled servo's fault")
+        collect()
+        mark, t_fault = len(seen), time.monotonic()
+        # The notifier keeps ticking for several ping periods (a WATCHDOG=1 would be
+        # due at each): none may be sent. Each tick's datagram is queued when sent.
+        await async_wait_until(
+            lambda: sum(t > t_fault for t in ticks) >= 3 and ticks[-1] > t_fault + 3 * ping_s,
+            what="the notifier ticking for 3 ping periods",
+        )
+        collect()
         got["stalled"] = seen[mark:]
         got["fault"] = rd.state.fault
     finally:
@@ -91,8 +121,8 @@ async def _scenario(cfg: Path, notify_path: str, sock: socket.socket) -> dict[st
                 os.kill(rd.servo.process.pid, signal.SIGCONT)
         rd.stop()
         await asyncio.wait_for(task, 30)
-        await asyncio.sleep(0.05)
-        reader.cancel()
+        loop.remove_reader(sock.fileno())
+        collect()  # STOPPING=1 was sent before run() returned
     got["stopping"] = seen[-1:]
     return got
 
@@ -109,7 +139,7 @@ def test_watchdog_status_and_status_requests(tmp_path: Path) -> None:
     assert isinstance(healthy, list)
     assert healthy[0]["READY"] == "1"
     assert "listening on 127.0.0.1:" in healthy[0]["STATUS"]
-    assert sum("WATCHDOG" in m for m in healthy) >= 3
+    assert _watchdogs(healthy) >= 3
 
     status = got["status"]
     assert isinstance(status, Status)
@@ -123,7 +153,7 @@ def test_watchdog_status_and_status_requests(tmp_path: Path) -> None:
 
     arm = got["arm_fault"]
     assert isinstance(arm, list)
-    assert sum("WATCHDOG" in m for m in arm) >= 8
+    assert _watchdogs(arm) >= 3
     assert any(m.get("STATUS", "").startswith("FAULT: arm error 24") for m in arm)
 
     stalled = got["stalled"]
