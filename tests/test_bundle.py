@@ -44,6 +44,7 @@ def test_a_missing_bundled_model_names_the_key(tmp_path: Path) -> None:
         load_robot_config(bad)
 
 
+@pytest.mark.slow
 def test_the_documented_build_still_meets_its_goals_on_a_small_run(tmp_path: Path) -> None:
     pytest.importorskip("torch")
     from hrc.train.bundle import BundleRecipe, build_bundle  # noqa: PLC0415

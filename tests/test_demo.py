@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import asyncio
 
+import pytest
+
 from hrc.demo import demo_schedule, run_demo
 from hrc.xarm.sdk_ports import uds_files
 
 
+@pytest.mark.slow
 def test_the_demo_passes_each_gesture_once_and_nothing_else_moves() -> None:
     assert not uds_files()
     lines: list[str] = []

@@ -12,6 +12,8 @@ import asyncio
 import time
 from typing import Any
 
+import pytest
+
 from hrc.faults import FaultSpec
 from hrc.faults.system import LoopbackSystem, SystemConfig, wait_for
 from hrc.robot.daemon import RobotDaemon
@@ -79,6 +81,7 @@ async def _hostile_link() -> dict[str, Any]:
         }
 
 
+@pytest.mark.slow
 def test_hostile_link_counts_add_up_no_false_trigger_and_outage_resets() -> None:
     r = asyncio.run(asyncio.wait_for(_hostile_link(), 120))
     rc, d = r["rc"], r["relay"]
@@ -137,6 +140,7 @@ async def _restarts() -> dict[str, Any]:
     return out
 
 
+@pytest.mark.slow
 def test_daemon_restarts_new_session_resets_and_robot_resubscribes() -> None:
     r = asyncio.run(asyncio.wait_for(_restarts(), 150))
     print("restart timings (s):", {k: round(v, 3) for k, v in r.items() if k.endswith("_s")})

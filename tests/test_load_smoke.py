@@ -3,9 +3,12 @@
 
 from __future__ import annotations
 
+import pytest
+
 from hrc.bench import load, soak
 
 
+@pytest.mark.slow
 def test_load_smoke_counts_every_datagram_and_steps_every_accepted_frame() -> None:
     r = load.run(streams=3, rate_hz=200.0, seconds=1.0)
     assert r.sent == 3 * 200
@@ -17,6 +20,7 @@ def test_load_smoke_counts_every_datagram_and_steps_every_accepted_frame() -> No
     assert "lost at the socket 0" in load.format_table(r)
 
 
+@pytest.mark.slow
 def test_soak_smoke_is_flat_and_leaves_nothing_behind() -> None:
     r = soak.run(minutes=0.12, sample_s=1.0)
     assert r.ok, soak.format_table(r)

@@ -149,6 +149,7 @@ def trajectories(draw: st.DrawFn) -> np.ndarray:
     stop_at=st.none() | st.integers(1, 300),
     error_at=st.none() | st.integers(1, 300),
 )
+@pytest.mark.slow
 def test_any_trajectory_stop_stall_or_error_keeps_every_command_safe(
     q0: np.ndarray,
     traj: np.ndarray,
@@ -278,6 +279,7 @@ def wait(cond, timeout_s: float) -> bool:  # type: ignore[no-untyped-def]
     return True
 
 
+@pytest.mark.slow
 def test_daemon_death_mid_trajectory_stops_the_arm(emu: EmulatorThread) -> None:
     p = emu.ports
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -324,6 +326,7 @@ def test_daemon_death_mid_trajectory_stops_the_arm(emu: EmulatorThread) -> None:
                 os.kill(child, signal.SIGKILL)
 
 
+@pytest.mark.slow
 def test_arm_error_mid_trajectory_stops_at_once(emu: EmulatorThread) -> None:
     sp = ServoProcess(
         functools.partial(XArm, XArmSettings(host="127.0.0.1", ports=emu.ports)),

@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 from pathlib import Path
 
+import pytest
 from conftest import async_wait_until, free_port
 
 from hrc.capture import LINKTYPE_RAW, CaptureRecord, PcapngWriter
@@ -76,6 +77,7 @@ async def _replay(
 
 
 
+@pytest.mark.slow
 def test_a_wave_capture_triggers_the_wave_response_exactly_once(tmp_path: Path) -> None:
     port = free_port()
     cap = tmp_path / "wave.pcapng"
@@ -89,6 +91,7 @@ def test_a_wave_capture_triggers_the_wave_response_exactly_once(tmp_path: Path) 
     assert rd.receiver.counters["frames"] == n, dict(rd.receiver.counters)  # all, in order
 
 
+@pytest.mark.slow
 def test_a_stand_only_capture_triggers_nothing(tmp_path: Path) -> None:
     port = free_port()
     cap = tmp_path / "stand.pcapng"
@@ -114,6 +117,7 @@ def test_capture_frames_ignores_what_is_not_a_human_frame(tmp_path: Path) -> Non
 
 
 
+@pytest.mark.slow
 def test_a_grab_capture_runs_the_planned_handover_action_by_action(tmp_path: Path) -> None:
     port = free_port()
     cap = tmp_path / "grab.pcapng"
@@ -131,6 +135,7 @@ def test_a_grab_capture_runs_the_planned_handover_action_by_action(tmp_path: Pat
     assert not rd.state.running and rd._episode is None
 
 
+@pytest.mark.slow
 def test_a_wave_on_held_mocap_data_triggers_nothing(tmp_path: Path) -> None:
     """Mocap dropout beyond the fill horizon: the markers are LOST (positions held),
     the model still steps, but held data never starts a response."""

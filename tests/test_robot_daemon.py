@@ -9,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import async_wait_until, free_port
 
 from hrc.human.config import load_human_config
@@ -92,6 +93,7 @@ async def _run_pair(
     return status
 
 
+@pytest.mark.slow
 def test_frames_flow_through_validation_intent_and_the_servo_process(tmp_path: Path) -> None:
     human, robot = setup(tmp_path, threshold=0.01)  # any non-stand class fires: plumbing only
 
@@ -111,6 +113,7 @@ def test_frames_flow_through_validation_intent_and_the_servo_process(tmp_path: P
     assert st["servo"]  # the servo process reports its statistics
 
 
+@pytest.mark.slow
 def test_a_dead_servo_process_faults_the_daemon(tmp_path: Path) -> None:
     human, robot = setup(tmp_path, threshold=0.99)
     st = asyncio.run(

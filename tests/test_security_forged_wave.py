@@ -79,6 +79,7 @@ async def _replay(
     return rd, listener.got
 
 
+@pytest.mark.slow
 def test_a_wave_sealed_with_the_wrong_key_moves_nothing(tmp_path: Path) -> None:
     right, wrong = tmp_path / "right.key", tmp_path / "wrong.key"
     generate_key_file(right, 1)
@@ -98,6 +99,7 @@ def test_a_wave_sealed_with_the_wrong_key_moves_nothing(tmp_path: Path) -> None:
     assert explanations == []
 
 
+@pytest.mark.slow
 def test_the_same_wave_with_the_right_key_triggers_once(tmp_path: Path) -> None:
     right = tmp_path / "right.key"
     generate_key_file(right, 1)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import require_tool
 
 from hrc.bench import servo
@@ -51,6 +50,7 @@ def test_trajectory_inside_limits():
     assert abs(traj[0, 0] - traj[1, 0]) < 1e-5  # starts at rest
 
 
+@pytest.mark.slow
 def test_host_comparison_interleaves_and_takes_ratios():
     require_tool("cyclictest")  # rt-tests: .ci/run installs it
     h = servo.host_comparison(rounds=2, slice_s=0.1)

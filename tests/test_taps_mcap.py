@@ -80,6 +80,7 @@ def wave_capture(path: Path, port: int) -> int:
     return len(frames)
 
 
+@pytest.mark.slow
 def test_robot_daemon_logs_frames_decisions_explanations_commands(tmp_path: Path) -> None:
     port = free_port()
     n_frames = wave_capture(tmp_path / "wave.pcapng", port)
@@ -244,6 +245,7 @@ def test_capture_to_mcap_rejects_what_is_not_a_capture(tmp_path: Path, capsys: A
         max_size=12,
     )
 )
+@pytest.mark.slow
 def test_capture_to_mcap_counts_garbage_and_keeps_the_rest(
     tmp_path: Path, garbage: list[tuple[int, bytes]]
 ) -> None:

@@ -169,6 +169,7 @@ def test_a_bad_endpoint_is_a_clear_error() -> None:
         open_session(session_config(listen=["tcp/203.0.113.1:1"]))  # not this host's address
 
 
+@pytest.mark.slow
 def test_the_robot_daemon_republishes_accepted_frames(tmp_path: Path) -> None:
     import asyncio  # noqa: PLC0415
 

@@ -94,6 +94,7 @@ def test_a_dead_port_is_a_clear_error() -> None:
         XArm(XArmSettings(host="127.0.0.1", ports=ports)).connect()
 
 
+@pytest.mark.slow
 def test_a_trajectory_streams_complete_and_in_order_with_gripper_changes(emu) -> None:
     traj = wave(10.0)
     sp = ServoProcess(functools.partial(XArm, settings(emu)), ServoProcessConfig())
@@ -126,6 +127,7 @@ def test_a_trajectory_streams_complete_and_in_order_with_gripper_changes(emu) ->
             assert (t[i] - t[i - 1]) / 1e6 < 8.0 or res.stalls > 0
 
 
+@pytest.mark.slow
 def test_an_injected_error_stops_the_trajectory_and_recovery_restores_servo_mode(emu) -> None:
     sp = ServoProcess(functools.partial(XArm, settings(emu)), ServoProcessConfig())
     sp.start()
@@ -142,6 +144,7 @@ def test_an_injected_error_stops_the_trajectory_and_recovery_restores_servo_mode
         sp.close()
 
 
+@pytest.mark.slow
 def test_connection_loss_stops_and_reports_without_hanging(emu) -> None:
     sp = ServoProcess(functools.partial(XArm, settings(emu)), ServoProcessConfig())
     sp.start()
@@ -154,6 +157,7 @@ def test_connection_loss_stops_and_reports_without_hanging(emu) -> None:
         sp.close()
 
 
+@pytest.mark.slow
 def test_bench_xarm_runs_against_the_emulator_process() -> None:
     from hrc.bench import xarm as bench  # noqa: PLC0415
 
