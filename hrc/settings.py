@@ -66,8 +66,8 @@ def parse_toml(text: str, *, source: str) -> dict[str, Any]:
         ) from None
 
 
-def load_toml(path: str | os.PathLike[str], cls: type[T]) -> T:
-    """Read ``path`` (TOML) into ``cls``; every defect raises ``ConfigError``."""
+def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The TOML document at ``path``; unreadable, not UTF-8 or not TOML: ``ConfigError``."""
     p = Path(path)
     try:
         text = p.read_bytes().decode("utf-8")
@@ -75,7 +75,12 @@ def load_toml(path: str | os.PathLike[str], cls: type[T]) -> T:
         raise ConfigError(f"cannot read: {exc.strerror or exc}", source=str(p)) from None
     except UnicodeDecodeError as exc:
         raise ConfigError(f"not UTF-8 text: {exc.reason}", source=str(p)) from None
-    return from_mapping(cls, parse_toml(text, source=str(p)), source=str(p))
+    return parse_toml(text, source=str(p))
+
+
+def load_toml(path: str | os.PathLike[str], cls: type[T]) -> T:
+    """Read ``path`` (TOML) into ``cls``; every defect raises ``ConfigError``."""
+    return from_mapping(cls, read_toml(path), source=str(Path(path)))
 
 
 def from_mapping(cls: type[T], data: Mapping[str, Any], *, source: str) -> T:

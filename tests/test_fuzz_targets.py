@@ -8,7 +8,8 @@ from __future__ import annotations
 import contextlib
 import json
 import random
-import time
+import tomllib
+import tracemalloc
 from pathlib import Path
 
 import pytest
@@ -17,7 +18,7 @@ from hypothesis import strategies as st
 
 from hrc.bench import fuzz
 from hrc.cli.robot import main as robot_main
-from hrc.errors import DecodeError
+from hrc.errors import ConfigError, DecodeError
 from hrc.wire import decode_datagram
 from hrc.wire.constants import CONTROL_MAX_BODY
 from hrc.wire.vectors import control_raw
@@ -39,6 +40,9 @@ def test_every_parser_named_in_the_issue_has_a_target() -> None:
         "human-config",
         "datagram-mac",
         "key-file",
+        "capture-tools",
+        "udp-demux",
+        "toml",
     }
 
 
@@ -87,11 +91,18 @@ def nested(depth: int) -> bytes:
     ],
 )
 def test_msgpack_size_and_depth_limits(body: bytes, reason: str) -> None:
-    t0 = time.perf_counter()
-    with pytest.raises(DecodeError) as e:
-        decode_datagram(control_raw(body))
+    data = control_raw(body)
+    tracemalloc.start()
+    try:
+        with pytest.raises(DecodeError) as e:
+            decode_datagram(data)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
     assert e.value.reason == reason
-    assert time.perf_counter() - t0 < 0.05  # bounded work, no huge allocation
+    # Refused before allocating what the body claims (4 G entries would be 32 GB):
+    # the whole decode stays within a few pages whatever the claim.
+    assert peak < 256 * 1024, peak
 
 
 def test_an_oversized_body_is_refused_before_unpacking() -> None:
@@ -129,3 +140,25 @@ def test_cli_fuzz_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     report = json.loads(out.read_text())
     assert report["datagram"]["execs"] > 100 and report["datagram"]["crashes"] == []
     assert "datagram" in capsys.readouterr().out
+
+
+def test_the_toml_target_reaches_the_nesting_that_crashed_tomllib() -> None:
+    """The config targets never nested deep enough to find tomllib's RecursionError;
+    the toml target's seeds and mutations do (here against bare tomllib)."""
+
+    def bare(data: bytes) -> None:
+        try:
+            tomllib.loads(data.decode("utf-8"))
+        except (UnicodeDecodeError, tomllib.TOMLDecodeError):
+            raise ConfigError("rejected") from None
+
+    t = TARGETS["toml"]
+    # Named like the real target: the same mutations as ``hrc-robot fuzz --target toml``.
+    r = fuzz.fuzz_target(
+        fuzz.Target("toml", bare, t.seeds, t.allowed, t.max_len), 60.0, seed=7, max_execs=1500
+    )
+    assert any("RecursionError" in c["error"] for c in r.crashes), r.crashes
+    # ... and through the loader the same inputs are one ConfigError each.
+    for c in r.crashes:
+        with pytest.raises(ConfigError, match="nested too deep"):
+            t.run(bytes.fromhex(c["input_hex"]))

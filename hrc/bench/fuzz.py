@@ -31,9 +31,25 @@ from typing import Any, Final
 import msgpack
 import numpy as np
 
-from hrc.capture import CaptureRecord, PcapngReader, PcapngWriter, PcapReader, PcapWriter
-from hrc.capture.linktype import LINKTYPE_RAW, LINKTYPE_USER0
-from hrc.errors import ConfigError, DecodeError
+from hrc.capture import (
+    CaptureRecord,
+    PcapngReader,
+    PcapngWriter,
+    PcapReader,
+    PcapWriter,
+    open_capture,
+)
+from hrc.capture.demux import PACKET_LINKTYPES, UdpDemux, udp_from_link
+from hrc.capture.ipv4 import UdpPacket, build_udp
+from hrc.capture.linktype import (
+    LINKTYPE_ETHERNET,
+    LINKTYPE_LINUX_SLL,
+    LINKTYPE_LINUX_SLL2,
+    LINKTYPE_NULL,
+    LINKTYPE_RAW,
+    LINKTYPE_USER0,
+)
+from hrc.errors import CaptureError, ConfigError, DecodeError
 from hrc.glove.framer import GloveFramer
 from hrc.glove.message import encode_burst
 from hrc.robot.receiver import FrameReceiver
@@ -116,10 +132,10 @@ def mutate(rng: random.Random, data: bytes, corpus: Sequence[bytes], max_len: in
                 a = rng.randrange(len(other))
                 at = rng.randint(0, n)
                 buf[at:at] = other[a : a + rng.randint(1, 64)]
-        elif op == 7 and n:  # repeat a chunk (deep nesting, long runs)
+        elif op == 7 and n:  # repeat a chunk (deep nesting, long runs): up to ~256 bytes
             a = rng.randrange(n)
             chunk = buf[a : a + rng.randint(1, 8)]
-            buf[a:a] = chunk * rng.randint(2, 32)
+            buf[a:a] = chunk * rng.randint(2, max(2, 256 // len(chunk)))
         elif op == 8 and n >= 4:  # a little-endian length/count field set to an extreme
             at = rng.randrange(n - 3)
             buf[at : at + 4] = rng.choice((0, 1, 0x7FFFFFFF, 0xFFFFFFFF)).to_bytes(4, "little")
@@ -222,6 +238,117 @@ def _capture_seeds() -> tuple[bytes, bytes]:
     return a.getvalue(), b.getvalue()
 
 
+# -- captures read the way the tools read them: lenient tail, every link layer ------
+
+_PACKET_TYPES: Final = sorted(PACKET_LINKTYPES)
+
+
+def _link_frames(payload: bytes) -> list[tuple[int, bytes]]:
+    """``payload`` as a UDP datagram framed by each link layer the tools read."""
+    v4 = build_udp(UdpPacket("127.0.0.1", 40000, "127.0.0.1", 47700, payload))
+    # IPv6 + a destination-options header (skipped) + UDP (checksum unchecked on read).
+    udp = (40000).to_bytes(2, "big") + (47700).to_bytes(2, "big")
+    udp += (8 + len(payload)).to_bytes(2, "big") + b"\0\0" + payload
+    ext = bytes([17, 0]) + b"\x01\x04\0\0\0\0"
+    v6 = b"\x60\0\0\0" + (len(ext) + len(udp)).to_bytes(2, "big") + bytes([60, 64])
+    v6 += b"\0" * 15 + b"\1" + b"\0" * 15 + b"\1" + ext + udp
+    eth = b"\0" * 12
+    return [
+        (LINKTYPE_RAW, v4),
+        (LINKTYPE_RAW, v6),
+        (LINKTYPE_ETHERNET, eth + b"\x08\x00" + v4),
+        (LINKTYPE_ETHERNET, eth + b"\x81\x00\x00\x05\x86\xdd" + v6),  # VLAN 5
+        (LINKTYPE_LINUX_SLL, b"\0\0\x03\x04\0\x06" + b"\0" * 8 + b"\x08\x00" + v4),
+        (LINKTYPE_LINUX_SLL2, b"\x86\xdd\0\0" + b"\0" * 16 + v6),
+        (LINKTYPE_NULL, (2).to_bytes(4, "little") + v4),
+    ]
+
+
+def _udp_demux(data: bytes) -> None:
+    # The first byte picks the link type, so one corpus reaches every link layer.
+    if not data:
+        raise CaptureError("empty")
+    pkt = udp_from_link(_PACKET_TYPES[data[0] % len(_PACKET_TYPES)], data[1:])
+    if len(pkt.payload) > len(data):
+        raise AssertionError("a datagram longer than its packet")
+
+
+def _udp_demux_seeds() -> list[bytes]:
+    return [bytes([_PACKET_TYPES.index(lt)]) + f for lt, f in _link_frames(_frame())]
+
+
+def _capture_as_tools_read(data: bytes) -> None:
+    """Strict and lenient reads must agree: same records; the lenient one stops
+    at a truncated tail with a warning instead of an error, and at nothing else."""
+    strict: list[CaptureRecord] = []
+    err: CaptureError | None = None
+    try:
+        for r in open_capture(io.BytesIO(data)):
+            strict.append(r)  # noqa: PERF402 - keep the records read before an error
+    except CaptureError as exc:
+        err = exc
+    warnings: list[str] = []
+    lenient: list[CaptureRecord] = []
+    try:
+        for r in open_capture(io.BytesIO(data), warn=warnings.append):
+            lenient.append(r)  # noqa: PERF402 - likewise
+    except CaptureError as exc:
+        if err is None or exc.reason != err.reason:
+            raise AssertionError(f"lenient read failed ({exc}) where strict gave {err}") from exc
+        raise
+    if lenient != strict:
+        raise AssertionError("the lenient read returned other records than the strict one")
+    if bool(warnings) != (err is not None):
+        raise AssertionError(f"warned {warnings} for strict error {err}")
+    demux = UdpDemux()
+    for r in lenient:
+        demux.feed(r)
+    if demux.stats.packets != len(lenient):
+        raise AssertionError("the demultiplexer lost count")
+    if err is not None:
+        raise err  # the (allowed) truncation, now that both reads agreed on it
+
+
+def _tool_capture_seeds() -> list[bytes]:
+    frames = _link_frames(_frame())
+    a = io.BytesIO()
+    with PcapngWriter(a) as w:
+        for k, (lt, f) in enumerate(frames):
+            w.write(CaptureRecord(1_000_000 * (k + 1), lt, f))
+    b = io.BytesIO()
+    with PcapWriter(b, LINKTYPE_ETHERNET) as pw:
+        for k, (lt, f) in enumerate(frames):
+            if lt == LINKTYPE_ETHERNET:
+                pw.write(CaptureRecord(1_000 * (k + 1), lt, f))
+    return [a.getvalue(), b.getvalue()]
+
+
+def _toml(data: bytes) -> None:
+    from hrc.settings import parse_toml  # noqa: PLC0415
+
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError("not UTF-8") from None
+    parse_toml(text, source="fuzz.toml")
+
+
+def _toml_seeds() -> list[bytes]:
+    daemon = Path(__file__).resolve().parents[2] / "daemons" / "human-sim.toml"
+    files = [daemon.read_bytes()] if daemon.is_file() else []
+    # Valid, and deep: one mutation repeating "[" takes them past the ~500 levels
+    # tomllib's recursion survives (~340 for inline tables) -- the crash the config
+    # targets never reached. Mostly deep seeds, so the mutations mostly start there.
+    deep = [
+        b"a = " + b"[" * 400 + b"1" + b"]" * 400 + b"\n",
+        b"b = [" + b"[ " * 399 + b"2.5" + b" ]" * 399 + b"]\n",
+        b"[t]\nc = " + b"[" * 200 + b"{x=" * 60 + b"1" + b"}" * 60 + b"]" * 200 + b"\n",
+        b"t = " + b"{x=" * 150 + b"1" + b"}" * 150 + b"\n",
+        b'[s]\nk = [{a = [1, 2.5, "x"]}, {b = {c = true}}]\n[[arr]]\nd = 1979-05-27\n',
+    ]
+    return files + deep
+
+
 class _FileTarget:
     """Text formats read from files: the input goes to one file in a scratch folder."""
 
@@ -319,6 +446,15 @@ def targets() -> dict[str, Target]:
         ),
         Target("pcap", _capture(PcapReader), [pcap_seed], (DecodeError,)),
         Target("pcapng", _capture(PcapngReader), [pcapng_seed], (DecodeError,)),
+        Target(
+            "capture-tools",
+            _capture_as_tools_read,
+            [pcap_seed, pcapng_seed, *_tool_capture_seeds()],
+            (DecodeError,),
+            8192,
+        ),
+        Target("udp-demux", _udp_demux, _udp_demux_seeds(), (DecodeError,), 1600),
+        Target("toml", _toml, _toml_seeds(), (ConfigError,), 16384),
         Target(
             "grammar",
             _grammar,
