@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import enum
 import os
-from collections.abc import Iterator
+import stat
+from collections.abc import Collection, Iterator
 from typing import NamedTuple
 
 from hrc.capture._stream import ByteSource, CaptureSource, Warn
 from hrc.capture.pcap import PcapReader, pcap_magic
 from hrc.capture.pcapng import SHB_TYPE_BYTES, PcapngReader
-from hrc.errors import CaptureError
+from hrc.errors import CaptureError, ConfigError
 
 CaptureReader = PcapReader | PcapngReader
 
@@ -27,6 +28,40 @@ def sniff_format(head: bytes) -> CaptureFormat | None:
     if head[:4] == SHB_TYPE_BYTES:
         return CaptureFormat.PCAPNG
     return None
+
+
+def format_for_path(path: str | os.PathLike[str], linktypes: Collection[int]) -> CaptureFormat:
+    """The format a capture written to ``path`` gets, named by its extension.
+
+    ``.pcapng`` is pcapng; ``.pcap`` is classic pcap, which holds one link type
+    per file, so it is refused (``ConfigError``, to be raised at start-up) when
+    ``linktypes`` -- every link type the writer may record -- has several. A
+    device or pipe (``/dev/full``, a FIFO to tshark) has no name to go by: pcapng.
+    Any other name is refused rather than silently given a format it does not say.
+    """
+    name = os.fspath(path)
+    ext = os.path.splitext(name)[1].lower()
+    if ext == ".pcapng":
+        return CaptureFormat.PCAPNG
+    kinds = sorted(set(linktypes))
+    if ext == ".pcap":
+        if len(kinds) <= 1:
+            return CaptureFormat.PCAP
+        raise ConfigError(
+            f"classic pcap holds one link type and this capture records {len(kinds)}"
+            f" ({', '.join(map(str, kinds))}): name it .pcapng",
+            source=name,
+        )
+    try:
+        mode = os.stat(name).st_mode
+    except OSError:
+        mode = 0
+    if mode and not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+        return CaptureFormat.PCAPNG
+    raise ConfigError(
+        f"the capture format is named by the extension: .pcapng (or .pcap), not {ext or 'none'}",
+        source=name,
+    )
 
 
 def open_capture(

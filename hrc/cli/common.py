@@ -101,9 +101,9 @@ def run_main(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | N
     """Parse, run the subcommand, and end every way it can end with one line on
     stderr (if any) and a documented exit status (module docstring); never a
     traceback unless ``HRC_DEBUG=1``. Usage errors are argparse's (exit 2)."""
-    args = parser.parse_args(argv)
-    setup_logging(args.verbose)
     try:
+        args = parser.parse_args(argv)  # usage errors: SystemExit(2), argparse's line
+        setup_logging(args.verbose)
         rc: int = args.func(args)
     except BrokenPipeError:
         _quiet_stdout()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import dataclasses
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -13,6 +14,16 @@ from hrc.cli import human_ops, human_security
 from hrc.cli.common import base_parser, port, print_json, run_main, warn_truncated
 from hrc.errors import CaptureError, NothingFoundError
 from hrc.taps.config import add_tap_arguments, apply_tap_arguments
+
+
+def _session_capture(text: str) -> str:
+    from hrc.errors import ConfigError  # noqa: PLC0415
+    from hrc.human.session_capture import check_capture_path  # noqa: PLC0415
+
+    try:
+        return check_capture_path(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _cmd_decode_glove(args: argparse.Namespace) -> int:
@@ -74,31 +85,47 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from hrc.human.config import load_human_config  # noqa: PLC0415
+    from hrc.human.config import CaptureConfig, HumanConfig  # noqa: PLC0415
     from hrc.human.daemon import HumanDaemon  # noqa: PLC0415
-    from hrc.security.context import require_explicit  # noqa: PLC0415
+    from hrc.ops.problems import refuse  # noqa: PLC0415
+    from hrc.ops.validate_human import check_human_file  # noqa: PLC0415
 
-    config = load_human_config(args.config)
-    require_explicit(config.security, args.config)  # a key, or insecure = true said out loud
-    config = dataclasses.replace(config, taps=apply_tap_arguments(config.taps, args))
-    if args.dashboard:
-        from hrc.dashboard.config import enable_at  # noqa: PLC0415
+    def overrides(config: HumanConfig) -> HumanConfig:
+        config = dataclasses.replace(config, taps=apply_tap_arguments(config.taps, args))
+        if args.dashboard:
+            from hrc.dashboard.config import enable_at  # noqa: PLC0415
 
-        config = dataclasses.replace(config, dashboard=enable_at(config.dashboard, args.dashboard))
+            dash = enable_at(config.dashboard, args.dashboard)
+            config = dataclasses.replace(config, dashboard=dash)
+        if args.capture:  # checked like [capture] path: its folder must be writable
+            capture = CaptureConfig(path=os.path.abspath(args.capture))
+            config = dataclasses.replace(config, capture=capture)
+        return config
+
+    # check-config's validation, all of it, before anything starts (one line per problem).
+    config, problems = check_human_file(args.config, overrides)
+    if problems or config is None:
+        refuse(problems, args.config, "refusing to start")
     daemon = HumanDaemon(config, capture_path=args.capture)
     asyncio.run(daemon.run())
     return 0
 
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
-    from hrc.human.config import describe, load_human_config  # noqa: PLC0415
+    from hrc.human.config import describe  # noqa: PLC0415
+    from hrc.ops.problems import refuse  # noqa: PLC0415
+    from hrc.ops.validate_human import check_human_file  # noqa: PLC0415
 
-    print(describe(load_human_config(args.config)))
+    config, problems = check_human_file(args.config)
+    if problems or config is None:
+        refuse(problems, args.config, "check-config")
+    print(describe(config))
     return 0
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    from hrc.human.status_client import query_status  # noqa: PLC0415
+    from hrc.cli.status_output import show_status  # noqa: PLC0415
+    from hrc.human.status_client import query_status_answer  # noqa: PLC0415
     from hrc.security import client_trailer, key_file_trailer  # noqa: PLC0415
     from hrc.wire import CRC32  # noqa: PLC0415
 
@@ -112,9 +139,8 @@ def _cmd_status(args: argparse.Namespace) -> int:
         host, port = status_address(cfg.network)
         if not args.key:
             trailer = client_trailer(cfg.security)  # the daemon's key: it drops CRC requests
-    st = asyncio.run(query_status(host, port, timeout_s=args.timeout, trailer=trailer))
-    print_json({"uptime_s": st.uptime_s, **st.counters})
-    return 0
+    got = asyncio.run(query_status_answer(host, port, timeout_s=args.timeout, trailer=trailer))
+    return show_status(got, as_json=args.json, host=host, port=port)
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -179,14 +205,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run the human-side daemon")
     r.add_argument("--config", required=True, help="daemon configuration (daemons/human.toml)")
-    r.add_argument("--capture", help="record glove reads, mocap frames and datagrams (pcapng)")
+    r.add_argument(
+        "--capture",
+        type=_session_capture,
+        help="record glove reads, mocap frames and datagrams to this .pcapng",
+    )
     r.add_argument(
         "--dashboard", metavar="ADDR", help="serve the dashboard at HOST:PORT ([dashboard] bind)"
     )
     add_tap_arguments(r)
     r.set_defaults(func=_cmd_run)
 
-    cc = sub.add_parser("check-config", help="validate a configuration and print it")
+    cc = sub.add_parser(
+        "check-config",
+        help="run's start-up checks: every problem (exit 78), else the effective config",
+    )
     cc.add_argument("--config", required=True)
     cc.set_defaults(func=_cmd_check_config)
 
@@ -203,6 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--key", metavar="FILE", help="the daemon's key file (default: its config's key_file)"
     )
     st.add_argument("--timeout", type=float, default=1.0)
+    st.add_argument(
+        "--json", action="store_true", help="the whole answer: every counter, parts, completeness"
+    )
     st.set_defaults(func=_cmd_status)
 
     bd = bsub.add_parser("daemon", help="glove read -> datagram sent: hrc-human vs the thesis loop")

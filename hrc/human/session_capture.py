@@ -13,18 +13,39 @@ import logging
 import os
 import time
 
-from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, LINKTYPE_USER1, CaptureRecord, PcapngWriter
+from hrc.capture import (
+    LINKTYPE_RAW,
+    LINKTYPE_USER0,
+    LINKTYPE_USER1,
+    CaptureRecord,
+    PcapngWriter,
+    format_for_path,
+)
 from hrc.capture.ipv4 import UdpPacket, build_udp
 from hrc.capture.linktype import LINKTYPE_USER2
 
 log = logging.getLogger("hrc.human")
 
 
+#: The interfaces declared up front; sensors (149) are added on first use.
+_DECLARED = (LINKTYPE_USER0, LINKTYPE_USER1, LINKTYPE_RAW)
+#: Everything a session capture may record: classic pcap holds only one of them.
+SESSION_LINKTYPES = (*_DECLARED, LINKTYPE_USER2)
+
+
+def check_capture_path(path: str | os.PathLike[str]) -> str:
+    """``path`` if a session capture can be written there in the format its name
+    says (``.pcapng``; ``.pcap`` is refused: several link types); else
+    ``ConfigError``, before anything starts."""
+    format_for_path(path, SESSION_LINKTYPES)
+    return os.fspath(path)
+
+
 class SessionCapture:
     def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = os.fspath(path)
+        self.path = check_capture_path(path)
         self._epoch_ns = time.time_ns() - time.monotonic_ns()
-        self._w = PcapngWriter(path, (LINKTYPE_USER0, LINKTYPE_USER1, LINKTYPE_RAW))
+        self._w = PcapngWriter(path, _DECLARED)
         self._ident = 0
         self.records = 0
         #: Why capturing stopped (disk full, device gone); "" while it works.
