@@ -1,8 +1,9 @@
 """SerialGloveLink against the glove emulator through a real pty.
 
 The link and the emulator share one event loop here, as pyserial-asyncio-fast
-reads the pty slave like any serial port. Latency bounds are loose (a loaded
-machine delays both sides).
+reads the pty slave like any serial port. Nothing here depends on how fast the
+machine is: tests wait on what the link counts, and the reconnection policy is
+checked on the delays it chose (``RecordingReconnect``), not on the wall clock.
 """
 
 from __future__ import annotations
@@ -11,10 +12,12 @@ import asyncio
 import time
 from collections.abc import Coroutine
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import pytest
+from conftest import async_wait_until
 
+import hrc.glove.serial_link as serial_link_module
 from hrc.capture import LINKTYPE_USER0, PcapReader
 from hrc.errors import TransportError
 from hrc.glove.config import SerialLinkConfig
@@ -24,9 +27,10 @@ from hrc.glove.message import GloveFrame, encode_burst
 from hrc.glove.scoring import score_frames
 from hrc.glove.script import capture_frames, grab_release, random_walk, sweep_all_values
 from hrc.glove.serial_link import SerialGloveLink
+from hrc.glove.source import Reconnect
 
 
-def run(coro: Coroutine[Any, Any, Any], timeout: float = 15.0) -> Any:
+def run(coro: Coroutine[Any, Any, Any], timeout: float = 60.0) -> Any:
     return asyncio.run(asyncio.wait_for(coro, timeout))
 
 
@@ -38,12 +42,41 @@ def timed(frames: list[GloveFrame]) -> list[tuple[tuple[int, ...], float]]:
     return out
 
 
-async def wait_until(cond: Any, timeout: float = 5.0) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise TimeoutError("condition not met")
-        await asyncio.sleep(0.005)
+class RecordingReconnect(Reconnect):
+    """The link's backoff, recording what it decided: every delay it slept (or began
+    to), every failure that did not give up (with the time since the last success,
+    read before the check), and an event set while it waits."""
+
+    made: ClassVar[list[RecordingReconnect]] = []
+
+    def __init__(self, initial_s: float, max_s: float, give_up_after_s: float | None) -> None:
+        super().__init__(initial_s, max_s, give_up_after_s)
+        self.delays: list[float] = []
+        self.kept_trying: list[float] = []
+        self.waiting = asyncio.Event()
+        self.stopped_waits = 0
+        RecordingReconnect.made.append(self)
+
+    def failed(self, what: str) -> None:
+        since_ok = time.monotonic() - self._t_ok
+        super().failed(what)
+        self.kept_trying.append(since_ok)
+
+    async def wait(self, stopping: asyncio.Event) -> None:
+        self.delays.append(self.delay_s)
+        self.waiting.set()
+        try:
+            await super().wait(stopping)
+        finally:
+            self.waiting.clear()
+        self.stopped_waits += stopping.is_set()
+
+
+@pytest.fixture
+def recorder(monkeypatch: pytest.MonkeyPatch) -> type[RecordingReconnect]:
+    RecordingReconnect.made = []
+    monkeypatch.setattr(serial_link_module, "Reconnect", RecordingReconnect)
+    return RecordingReconnect
 
 
 async def stream(
@@ -55,11 +88,16 @@ async def stream(
     task = asyncio.create_task(link.run())
     try:
         await emu.wait_finished()
-        await wait_until(lambda: link.counters["bytes"] >= emu.counters["bytes_written"])
+        await async_wait_until(
+            lambda: link.counters["bytes"] >= emu.counters["bytes_written"], what="every byte read"
+        )
+        # Ordering, not a wait: the link's silence tick is due silence_s (4 ms) after
+        # the last read, and the loop runs timers in deadline order, so it has run
+        # (releasing a frame held for more evidence) before this sleep returns.
         await asyncio.sleep(0.05)
     finally:
         link.stop()
-        await asyncio.wait_for(task, 2.0)
+        await asyncio.wait_for(task, 30)
     return frames, link
 
 
@@ -119,74 +157,121 @@ def test_byte_loss_never_invents_frames() -> None:
     assert score.recall >= 0.9
 
 
-def test_reconnects_within_a_second_of_replug(tmp_path: Path) -> None:
+def test_reconnects_within_the_backoff_cap_of_replug(
+    tmp_path: Path, recorder: type[RecordingReconnect]
+) -> None:
     link_path = tmp_path / "hrc-glove"
     script = random_walk(400, seed=3, p255=0.05)
+    # A short cap, so that a few failed opens reach it (the default is 1 s).
+    config = SerialLinkConfig(str(link_path), backoff_max_s=0.2)
 
     async def main() -> None:
         frames: list[GloveFrame] = []
         async with GloveEmulator(script, loop=True, link_path=link_path) as emu:
-            link = SerialGloveLink(SerialLinkConfig(str(link_path)), frames.append)
+            link = SerialGloveLink(config, frames.append)
             task = asyncio.create_task(link.run())
             try:
-                await wait_until(lambda: len(frames) >= 20)
+                await async_wait_until(lambda: len(frames) >= 20, what="20 frames")
                 emu.unplug()
-                t_unplug = time.monotonic()
-                await wait_until(lambda: link.counters["disconnects"] == 1)
-                await asyncio.sleep(0.9)  # long enough for the backoff to grow
+                await async_wait_until(
+                    lambda: link.counters["disconnects"] == 1, what="the disconnect"
+                )
+                t_lost, n_lost = time.monotonic(), len(frames)  # the framer was flushed
+                # Unplugged for a while: the backoff grows to its cap (each attempt fails).
+                await async_wait_until(
+                    lambda: link.counters["open_failures"] >= 5, what="5 failed opens"
+                )
                 n = len(frames)
+                failures = link.counters["open_failures"]
                 emu.replug()
                 t_replug = time.monotonic()
-                await wait_until(lambda: len(frames) > n, timeout=3.0)
+                await async_wait_until(lambda: len(frames) > n, what="a frame after replug")
                 first = frames[n]
-                await wait_until(lambda: len(frames) >= n + 20)
+                await async_wait_until(lambda: len(frames) >= n + 20, what="20 more frames")
             finally:
                 link.stop()
-                await asyncio.wait_for(task, 2.0)
-        assert first.time is not None
-        assert first.time - t_replug < 1.5
+                await asyncio.wait_for(task, 30)
+        # Nothing invented while unplugged: no frame between the loss and the replug.
+        assert n == n_lost
+        assert all(f.time is not None and f.time <= t_lost for f in frames[:n])
+        assert all(f.time is not None and f.time >= t_replug for f in frames[n:])
         assert first.resync
-        # Nothing invented while unplugged; every frame is a message that was sent.
-        assert all(f.time is not None for f in frames)
-        assert not [f for f in frames if t_unplug < f.time < t_replug]  # type: ignore[operator]
+        # Within backoff_max_s of replug: the first attempt after it connected, and no
+        # wait between attempts was longer than the cap.
+        c = link.counters
+        assert c["open_failures"] == failures
+        (retry,) = recorder.made
+        assert retry.delays[:5] == [0.05, 0.1, 0.2, 0.2, 0.2]  # it backs off, up to the cap
+        assert max(retry.delays) == config.backoff_max_s
+        # Every frame is a message that was sent.
         score = score_frames(timed(frames), emu.messages)
         assert score.false_frames == 0
         assert score.duplicates == 0
-        c = link.counters
         assert (c["opens"], c["disconnects"]) == (2, 1)
-        assert c["open_failures"] >= 1  # the symlink was gone meanwhile
         assert link.last_error is not None
 
     run(main())
 
 
-def test_open_failures_back_off_and_stop_is_prompt(tmp_path: Path) -> None:
+def test_open_failures_back_off_and_stop_is_prompt(
+    tmp_path: Path, recorder: type[RecordingReconnect]
+) -> None:
+    absent = str(tmp_path / "absent")
+
     async def main() -> SerialGloveLink:
-        link = SerialGloveLink(SerialLinkConfig(str(tmp_path / "absent")), lambda f: None)
+        link = SerialGloveLink(
+            SerialLinkConfig(absent, backoff_initial_s=0.01, backoff_max_s=0.04), lambda f: None
+        )
         task = asyncio.create_task(link.run())
-        await asyncio.sleep(0.5)
-        t = time.monotonic()
+        await async_wait_until(lambda: link.counters["open_failures"] >= 5, what="5 failures")
         link.stop()
-        await asyncio.wait_for(task, 2.0)
-        assert time.monotonic() - t < 0.5
+        await asyncio.wait_for(task, 30)
         return link
 
     link = run(main())
-    # Attempts at ~0, 0.05, 0.15, 0.35 s: a handful, not a busy loop.
-    assert 2 <= link.counters["open_failures"] <= 8
+    (retry,) = recorder.made
+    # A wait before every attempt, doubling up to the cap: a handful, not a busy loop.
+    n = link.counters["open_failures"]
+    assert retry.delays[: n - 1] == [0.01, 0.02, 0.04, 0.04, 0.04, 0.04][: n - 1]
     assert link.counters["opens"] == 0
     assert not link.connected
 
+    # Stop is prompt: a link in an hour-long backoff returns when stopped.
+    async def stop_in_backoff() -> None:
+        link = SerialGloveLink(
+            SerialLinkConfig(absent, backoff_initial_s=3600.0, backoff_max_s=3600.0),
+            lambda f: None,
+        )
+        task = asyncio.create_task(link.run())
+        made = RecordingReconnect.made
+        await async_wait_until(
+            lambda: made and made[0].waiting.is_set(), what="the link waiting in its backoff"
+        )
+        link.stop()
+        await asyncio.wait_for(task, 30)  # far less than the hour it was waiting
+        assert link.counters["open_failures"] == 1
 
-def test_gives_up_after_the_configured_time(tmp_path: Path) -> None:
+    RecordingReconnect.made = []
+    run(stop_in_backoff())
+    assert recorder.made[0].delays == [3600.0]
+    assert recorder.made[0].stopped_waits == 1  # ended by the stop, not by the delay
+
+
+def test_gives_up_after_the_configured_time(
+    tmp_path: Path, recorder: type[RecordingReconnect]
+) -> None:
     async def main() -> None:
         port = str(tmp_path / "absent")
         link = SerialGloveLink(SerialLinkConfig(port, give_up_after_s=0.2), lambda f: None)
         t = time.monotonic()
         with pytest.raises(TransportError, match=r"no connection for 0\.2 s: .*absent"):
             await link.run()
-        assert 0.2 <= time.monotonic() - t < 1.5
+        assert time.monotonic() - t >= 0.2  # not before the time
         assert link.counters["open_failures"] >= 2
+        # ... and at the first failed attempt after it: every earlier one was before.
+        (retry,) = recorder.made
+        assert len(retry.kept_trying) == link.counters["open_failures"] - 1
+        assert all(since_ok < 0.2 for since_ok in retry.kept_trying)
 
     run(main())
 
@@ -210,11 +295,11 @@ def test_run_twice_is_refused(tmp_path: Path) -> None:
     async def main() -> None:
         link = SerialGloveLink(SerialLinkConfig(str(tmp_path / "absent")), lambda f: None)
         task = asyncio.create_task(link.run())
-        await asyncio.sleep(0)
+        await async_wait_until(lambda: link.counters["open_failures"] >= 1, what="run() started")
         with pytest.raises(RuntimeError, match="already running"):
             await link.run()
         link.stop()
-        await asyncio.wait_for(task, 2.0)
+        await asyncio.wait_for(task, 30)
 
     run(main())
 
