@@ -47,6 +47,8 @@ def _cmd_decode_glove(args: argparse.Namespace) -> int:
             print(framer.counters.as_dict(), file=sys.stderr)
         for w in cut:
             warn_truncated("hrc-human", args.capture, w, f"{frames} glove frames")
+    if not frames:  # an empty file, or bytes that never frame: say so, exit 1
+        raise NothingFoundError(f"no glove frames in {args.capture}")
     return 0
 
 
