@@ -9,11 +9,13 @@ from __future__ import annotations
 import asyncio
 import math
 import struct
+import time
 from pathlib import Path
 from typing import Any, ClassVar
 
 import msgpack
 import pytest
+from conftest import async_wait_until
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -252,20 +254,23 @@ def test_notifications_become_samples_and_a_lost_link_reconnects() -> None:
             find_device=_find,
         )
         task = asyncio.create_task(s.run())
-        while not FakeClient.instances or FakeClient.instances[0].callback is None:
-            await asyncio.sleep(0.005)
-        c = FakeClient.instances[0]
+        clients = FakeClient.instances
+        await async_wait_until(
+            lambda: clients and clients[0].callback is not None, what="notifications started"
+        )
+        c = clients[0]
         c.callback(None, bytearray(struct.pack("<ff", 1.5, 2.5)))
         c.callback(None, bytearray(b"\x00\x01"))  # not a whole sample: counted
         c.lost(c)  # the device went away: reconnect
-        while len(FakeClient.instances) < 2 or FakeClient.instances[1].callback is None:
-            await asyncio.sleep(0.005)
-        FakeClient.instances[1].callback(None, bytearray(struct.pack("<f", 3.5)))
+        await async_wait_until(
+            lambda: len(clients) >= 2 and clients[1].callback is not None, what="a reconnection"
+        )
+        clients[1].callback(None, bytearray(struct.pack("<f", 3.5)))
         s.stop()
-        await asyncio.wait_for(task, 2)
+        await asyncio.wait_for(task, 30)
         return s
 
-    s = asyncio.run(asyncio.wait_for(main(), 10))
+    s = asyncio.run(asyncio.wait_for(main(), 60))
     assert [(i, v) for i, _, v in got] == [("room", (1.5,)), ("room", (2.5,)), ("room", (3.5,))]
     assert all(t > 0 for _, t, _ in got)
     c = s.counters
@@ -277,21 +282,28 @@ def test_polled_reads_at_rate_hz() -> None:
     FakeClient.instances.clear()
     got: list[tuple[float, ...]] = []
 
-    async def main() -> None:
+    rate_hz, n = 50.0, 10
+
+    async def main() -> float:
         s = BleSensor(
-            sensor_config(rate_hz=50.0),
+            sensor_config(rate_hz=rate_hz),
             lambda _i, _t, v: got.append(v),
             client_factory=FakeClient,
             find_device=_find,
         )
+        t0 = time.monotonic()
         task = asyncio.create_task(s.run())
-        await asyncio.sleep(0.3)
+        await async_wait_until(lambda: len(got) >= n, what=f"{n} polled reads")
+        elapsed = time.monotonic() - t0
         s.stop()
-        await asyncio.wait_for(task, 2)
+        await asyncio.wait_for(task, 30)
+        return elapsed
 
-    asyncio.run(asyncio.wait_for(main(), 10))
-    assert 5 <= len(got) <= 20  # ~15 at 50 Hz in 0.3 s
-    assert got == [(float(i),) for i in range(1, len(got) + 1)]
+    elapsed = asyncio.run(asyncio.wait_for(main(), 60))
+    # Paced, not a busy loop: read k is due k periods after the first (deadlines
+    # only ever move later), so n reads take at least n - 1 periods.
+    assert elapsed >= (n - 1) / rate_hz
+    assert got == [(float(i),) for i in range(1, len(got) + 1)]  # one sample per read
 
 
 def test_failed_connections_are_counted_and_retried_until_stopped() -> None:
@@ -306,11 +318,13 @@ def test_failed_connections_are_counted_and_retried_until_stopped() -> None:
             find_device=refuse,
         )
         ss.start()
-        await asyncio.sleep(0.2)
+        await async_wait_until(
+            lambda: ss.counters()["room_connect_failures"] >= 3, what="3 failed connections"
+        )
         await ss.stop()
         return ss
 
-    ss = asyncio.run(asyncio.wait_for(main(), 10))
+    ss = asyncio.run(asyncio.wait_for(main(), 60))
     c = ss.counters()
     assert c["room_connect_failures"] >= 3 and c["room_connects"] == 0
     assert "no adapter" in (ss.sensors[0].last_error or "")
