@@ -30,10 +30,29 @@ def _sim_config(tmp_path: Path, port: int) -> Path:
 
 
 
-def test_check_config_accepts_the_shipped_files(capsys: pytest.CaptureFixture[str]) -> None:
-    for name in ("human.toml", "human-sim.toml"):
-        assert human.main(["check-config", "--config", str(REPO / "daemons" / name)]) == 0
+def test_check_config_accepts_the_shipped_files(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert human.main(["check-config", "--config", str(REPO / "daemons" / "human-sim.toml")]) == 0
     assert "glove" in capsys.readouterr().out
+    # human.toml names the key `make install` creates; here a tmp key stands in for it.
+    key = tmp_path / "hrc.key"
+    assert human.main(["keygen", "-o", str(key)]) == 0
+    cfg = tmp_path / "human.toml"
+    shipped = (REPO / "daemons" / "human.toml").read_text()
+    cfg.write_text(shipped.replace("/etc/hrc/hrc.key", str(key)))
+    capsys.readouterr()
+    rc = human.main(["check-config", "--config", str(cfg)])
+    out = capsys.readouterr()
+    try:
+        import vicon_dssdk  # noqa: F401, PLC0415
+    except ImportError:
+        # Its mocap is a Vicon: without the SDK that is its one problem, and run would stop.
+        assert rc == 78
+        assert [ln.split(": ", 2)[1] for ln in out.err.splitlines()[:-1]] == ["[mocap] kind"]
+    else:
+        assert rc == 0, out.err
+        assert "glove" in out.out
 
 
 def test_check_config_names_the_key_and_file(
@@ -41,10 +60,12 @@ def test_check_config_names_the_key_and_file(
 ) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("[network]\nbind_port = 70000\n")
-    assert human.main(["check-config", "--config", str(bad)]) == 2
+    assert human.main(["check-config", "--config", str(bad)]) == 78  # EX_CONFIG
     err = capsys.readouterr().err
-    assert "bad.toml" in err
-    assert "network.bind_port" in err
+    # Every problem, not just the first: the bad port and the missing [glove] table.
+    assert f"{bad}: [network] bind_port: must be in 1..65535, got 70000 (fix: " in err
+    assert f"{bad}: glove: missing required key (fix: add it" in err
+    assert err.splitlines()[-1] == f"hrc-human: check-config: {bad}: 2 configuration problems"
 
 
 def test_calibrate_recovers_the_simulated_table(

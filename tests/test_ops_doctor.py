@@ -301,25 +301,33 @@ def test_human_daemon_missing() -> None:
 
 
 def test_check_config_round_trips(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert robot_cli.main(["check-config", "--config", "daemons/robot.toml"]) == 0
+    # The shipped file with its key where `make install` puts one (here: a tmp key).
+    key = tmp_path / "hrc.key"
+    assert robot_cli.main(["keygen", "-o", str(key)]) == 0
+    cfg = tmp_path / "robot.toml"
+    shipped = (REPO / "daemons" / "robot.toml").read_text()
+    cfg.write_text(shipped.replace("/etc/hrc/hrc.key", str(key)))
+    capsys.readouterr()
+    assert robot_cli.main(["check-config", "--config", str(cfg)]) == 0
     text = capsys.readouterr().out
     again = from_mapping(RobotConfig, tomllib.loads(text), source="out")
-    assert again == load_robot_config(REPO / "daemons" / "robot.toml")
-    assert robot_cli.main(["check-config", "--config", "daemons/robot.toml", "--json"]) == 0
+    assert again == load_robot_config(cfg)
+    assert robot_cli.main(["check-config", "--config", str(cfg), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["servo"]["realtime"] is True
 
 
 @pytest.mark.parametrize(
     ("body", "message"),
     [
-        ('[intent]\nmodel = "bundled:intent.onnx"\n[servo]\nperiod_ms = 0.5\n', "servo.period_ms"),
-        ('[intent]\nmodel = "bundled:intent.onnx"\nthreshold = 1.5\n', "intent.threshold"),
+        ('[intent]\nmodel = "bundled:intent.onnx"\n[servo]\nperiod_ms = 0.5\n',
+         "[servo] period_ms"),
+        ('[intent]\nmodel = "bundled:intent.onnx"\nthreshold = 1.5\n', "[intent] threshold"),
         ('[intent]\nmodel = "bundled:intent.onnx"\n[network]\nhuman_port = 70000\n',
-         "network.human_port"),
-        ('[intent]\nmodel = "bundled:intent.onnx"\n[servo]\nperiod = 4\n', "servo.period"),
-        ('[intent]\nmodel = "junk.onnx"\n', "intent.model"),
+         "[network] human_port"),
+        ('[intent]\nmodel = "bundled:intent.onnx"\n[servo]\nperiod = 4\n', "[servo] period"),
+        ('[intent]\nmodel = "junk.onnx"\n', "[intent] model"),
         ('[intent]\nmodel = "bundled:intent.onnx"\n[responses]\nwave = "junk.onnx"\n',
-         "responses.wave"),
+         "[responses] wave"),
     ],
 )
 def test_check_config_rejects_with_file_and_key(
@@ -327,10 +335,10 @@ def test_check_config_rejects_with_file_and_key(
 ) -> None:
     (tmp_path / "junk.onnx").write_bytes(b"not a model")
     cfg = tmp_path / "robot.toml"
-    cfg.write_text(body)
-    assert robot_cli.main(["check-config", "--config", str(cfg)]) == 2
+    cfg.write_text(body + "[security]\ninsecure = true\n")
+    assert robot_cli.main(["check-config", "--config", str(cfg)]) == 78  # EX_CONFIG
     err = capsys.readouterr().err
-    assert f"{cfg}: {message}" in err
+    assert f"{cfg}: {message}: " in err
     assert "Traceback" not in err
 
 

@@ -158,27 +158,32 @@ def _cmd_listen(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     import dataclasses  # noqa: PLC0415
 
-    from hrc.robot.config import SimArmConfig, XArmConfig, load_robot_config  # noqa: PLC0415
+    from hrc.ops.problems import refuse  # noqa: PLC0415
+    from hrc.ops.validate_robot import check_robot_file  # noqa: PLC0415
+    from hrc.robot.config import RobotConfig, SimArmConfig, XArmConfig  # noqa: PLC0415
     from hrc.robot.daemon import RobotDaemon  # noqa: PLC0415
-    from hrc.security.context import require_explicit  # noqa: PLC0415
 
-    cfg = load_robot_config(args.config)
-    require_explicit(cfg.security, args.config)  # a key, or insecure = true said out loud
-    if args.arm == "sim":
-        cfg = dataclasses.replace(cfg, arm=SimArmConfig())
-    elif args.arm == "xarm" or args.arm_host or args.arm_port:
-        base = cfg.arm if isinstance(cfg.arm, XArmConfig) else XArmConfig()
-        arm = dataclasses.replace(
-            base,
-            host=args.arm_host or base.host,
-            control_port=args.arm_port if args.arm_port is not None else base.control_port,
-        )
-        cfg = dataclasses.replace(cfg, arm=arm)
-    if args.dashboard:
-        from hrc.dashboard.config import enable_at  # noqa: PLC0415
+    def overrides(cfg: RobotConfig) -> RobotConfig:
+        if args.arm == "sim":
+            cfg = dataclasses.replace(cfg, arm=SimArmConfig())
+        elif args.arm == "xarm" or args.arm_host or args.arm_port:
+            base = cfg.arm if isinstance(cfg.arm, XArmConfig) else XArmConfig()
+            arm = dataclasses.replace(
+                base,
+                host=args.arm_host or base.host,
+                control_port=args.arm_port if args.arm_port is not None else base.control_port,
+            )
+            cfg = dataclasses.replace(cfg, arm=arm)
+        if args.dashboard:
+            from hrc.dashboard.config import enable_at  # noqa: PLC0415
 
-        cfg = dataclasses.replace(cfg, dashboard=enable_at(cfg.dashboard, args.dashboard))
-    cfg = dataclasses.replace(cfg, taps=apply_tap_arguments(cfg.taps, args))
+            cfg = dataclasses.replace(cfg, dashboard=enable_at(cfg.dashboard, args.dashboard))
+        return dataclasses.replace(cfg, taps=apply_tap_arguments(cfg.taps, args))
+
+    # check-config's validation, all of it, before anything starts (one line per problem).
+    cfg, problems = check_robot_file(args.config, overrides)
+    if problems or cfg is None:
+        refuse(problems, args.config, "refusing to start")
     asyncio.run(RobotDaemon(cfg).run())
     return 0
 

@@ -1,8 +1,9 @@
 """``hrc-robot check-config | status | doctor``: operating the robot daemon.
 
 Exit codes (every hrc command): 0 success; 1 doctor found a failing check;
-2 bad input (configuration, file, address) or a daemon that did not answer;
-130 interrupted.
+2 bad input (a file, an address) or a daemon that did not answer; 78 a daemon
+configuration with problems (check-config and run: every problem, one line
+each; ``hrc.ops.problems``); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -24,21 +25,14 @@ def _load(path: str) -> Any:
 
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
-    from hrc.robot.intent.onnx_model import IntentModel  # noqa: PLC0415
-    from hrc.robot.promp import load  # noqa: PLC0415
+    from hrc.ops.problems import refuse  # noqa: PLC0415
+    from hrc.ops.validate_robot import check_robot_file  # noqa: PLC0415
     from hrc.settings import dumps_toml, to_mapping  # noqa: PLC0415
 
-    cfg = _load(args.config)
-    # Open what `run` opens, so a corrupt model fails here rather than at start-up.
-    try:
-        IntentModel.load(cfg.intent.model)
-    except ConfigError as exc:
-        raise ConfigError(exc.problem, source=args.config, key="intent.model") from None
-    for gesture, path in cfg.responses.paths().items():
-        try:
-            load(path)
-        except ConfigError as exc:
-            raise ConfigError(exc.problem, source=args.config, key=f"responses.{gesture}") from None
+    # `run`'s start-up validation, the same function: every problem, then exit 78.
+    cfg, problems = check_robot_file(args.config)
+    if problems or cfg is None:
+        refuse(problems, args.config, "check-config")
     mapping = to_mapping(cfg)
     if args.json:
         print(json.dumps(mapping, indent=2))
@@ -105,7 +99,10 @@ def _cmd_doctor(args: argparse.Namespace) -> int:
 def register(sub: Any, bench: Any) -> None:
     """Add check-config, status and doctor to ``sub`` (``bench``: none here)."""
     del bench
-    cc = sub.add_parser("check-config", help="validate a configuration (and its model files)")
+    cc = sub.add_parser(
+        "check-config",
+        help="run's start-up checks: every problem (exit 78), else the effective config",
+    )
     cc.add_argument("--config", required=True, help="robot daemon configuration (TOML)")
     cc.add_argument("--json", action="store_true", help="print the effective config as JSON")
     cc.set_defaults(func=_cmd_check_config)

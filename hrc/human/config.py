@@ -181,10 +181,17 @@ class HumanConfig:
 
 def load_human_config(path: str | os.PathLike[str]) -> HumanConfig:
     """Read, check and resolve ``path``; every defect raises ``ConfigError``."""
-    source = str(path)
-    config = load_toml(path, HumanConfig)
+    return resolve_human_config(load_toml(path, HumanConfig), path)
+
+
+def resolve_human_config(
+    config: HumanConfig, path: str | os.PathLike[str], problems: list[ConfigError] | None = None
+) -> HumanConfig:
+    """``config`` (as read from ``path``) with absolute, checked paths. A bad path
+    raises ``ConfigError``; with ``problems``, each is appended there instead and
+    its path is left as written (check-config reports them all)."""
     base = Path(path).resolve().parent
-    resolved = _resolve_paths(config, "", base, source)
+    resolved = _resolve_paths(config, "", base, str(path), problems)
     assert isinstance(resolved, HumanConfig)
     # Key files, like every path, are relative to the config file's folder.
     return dataclasses.replace(resolved, security=resolve_key_paths(resolved.security, base))
@@ -194,7 +201,27 @@ def _is_path_field(name: str) -> bool:
     return name == "path" or name.endswith("_path")
 
 
-def _resolve_paths(obj: Any, key: str, base: Path, source: str) -> Any:
+def path_fields(obj: Any, key: str = "") -> list[tuple[str, str, bool]]:
+    """``(dotted key, path, reads)`` of every path set in ``obj``: ``reads`` for a
+    replay's capture, else a file the daemon writes."""
+    if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+        return []
+    out: list[tuple[str, str, bool]] = []
+    for f in dataclasses.fields(obj):
+        if not f.init:
+            continue
+        value = getattr(obj, f.name)
+        fkey = f"{key}.{f.name}" if key else f.name
+        if _is_path_field(f.name) and isinstance(value, str) and value:
+            out.append((fkey, value, kind_of(type(obj)) == "replay"))
+        elif dataclasses.is_dataclass(value):
+            out.extend(path_fields(value, fkey))
+    return out
+
+
+def _resolve_paths(
+    obj: Any, key: str, base: Path, source: str, problems: list[ConfigError] | None = None
+) -> Any:
     """A copy of ``obj`` with absolute paths, checked: inputs exist, outputs can be made."""
     if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
         return obj
@@ -207,9 +234,14 @@ def _resolve_paths(obj: Any, key: str, base: Path, source: str) -> Any:
         if _is_path_field(f.name) and isinstance(value, str):
             # A replay reads its capture; everything else writes its file.
             reads = kind_of(type(obj)) == "replay"
-            changes[f.name] = _check_path(value, reads, base, source, fkey)
+            try:
+                changes[f.name] = _check_path(value, reads, base, source, fkey)
+            except ConfigError as exc:
+                if problems is None:
+                    raise
+                problems.append(exc)
         elif dataclasses.is_dataclass(value):
-            new = _resolve_paths(value, fkey, base, source)
+            new = _resolve_paths(value, fkey, base, source, problems)
             if new is not value:
                 changes[f.name] = new
     return dataclasses.replace(obj, **changes) if changes else obj

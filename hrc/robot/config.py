@@ -205,10 +205,19 @@ def _shipped_task(name: str, source: str, key: str) -> Path:
 
 def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
     """Load and check ``path``; model and response files must exist."""
-    cfg = load_toml(path, RobotConfig)
+    return resolve_robot_config(load_toml(path, RobotConfig), path)
+
+
+def resolve_robot_config(
+    cfg: RobotConfig, path: str | os.PathLike[str], problems: list[ConfigError] | None = None
+) -> RobotConfig:
+    """``cfg`` (as read from ``path``) with its paths resolved: relative to the
+    file's folder, ``bundled:`` and ``task:`` names to shipped files. A file that
+    must exist and does not raises ``ConfigError``; with ``problems``, each is
+    appended there instead and its path is left as written (check-config)."""
     base = Path(path).resolve().parent
 
-    def resolve(key: str, p: str) -> str:
+    def find(key: str, p: str) -> str:
         if p.startswith(BUNDLED):
             try:
                 return str(bundled(p[len(BUNDLED) :]))
@@ -222,6 +231,15 @@ def load_robot_config(path: str | os.PathLike[str]) -> RobotConfig:
         if not q.is_file():
             raise ConfigError(f"file {q} does not exist", source=str(path), key=key)
         return str(q)
+
+    def resolve(key: str, p: str) -> str:
+        try:
+            return find(key, p)
+        except ConfigError as exc:
+            if problems is None:
+                raise
+            problems.append(exc)
+            return p
 
     intent = dataclasses.replace(cfg.intent, model=resolve("intent.model", cfg.intent.model))
     if intent.grammar:

@@ -30,21 +30,20 @@ from hrc.ops.liveness import ServoLiveness
 from hrc.ops.sdnotify import Notifier
 from hrc.ops.status_server import StatusServer
 from hrc.plan.episode import PlanEpisode
-from hrc.plan.planner import Planner, PlanStep
-from hrc.plan.task import load_task
+from hrc.plan.planner import PlanStep
 from hrc.robot.arm.base import Arm
 from hrc.robot.arm.factory import arm_factory as factory_for
 from hrc.robot.config import RobotConfig
 from hrc.robot.explain import Explainer, ExplanationRecord, ExplanationSender, JsonLinesLog
 from hrc.robot.intent.decision import Decision
 from hrc.robot.intent.features import FeatureBuilder
-from hrc.robot.intent.gep_decoder import make_decoder
 from hrc.robot.intent.onnx_model import IntentModel
 from hrc.robot.intent.trust import frame_trusted
-from hrc.robot.promp import ProMP, load
+from hrc.robot.promp import ProMP
 from hrc.robot.receiver import AcceptedFrame, FrameReceiver
 from hrc.robot.servo.loop import RunResult
 from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
+from hrc.robot.startup import intent_decoder, load_response
 from hrc.robot.subscription import SubscriptionClient
 from hrc.robot.udp import StampedDatagrams
 from hrc.security import load_security
@@ -72,15 +71,6 @@ def _grow_receive_buffer(transport: asyncio.DatagramTransport) -> None:
             got,
             RCVBUF_BYTES,
         )
-
-
-def _load_response(path: str) -> ProMP | PlanEpisode:
-    """A ProMP file, or a task (task.json): planned action by action."""
-    if path.endswith("task.json"):
-        task = load_task(path)
-        model, name = task.action_model()
-        return PlanEpisode(task, Planner(task.grammar, model, model_name=name))
-    return load(path)
 
 
 @dataclass
@@ -115,19 +105,9 @@ class RobotDaemon:
         spec = self.model.spec
         self.features = FeatureBuilder(spec.mean_array(), spec.std_array())
         ic = config.intent
-        # [intent] decoder: the threshold policy or the GEP decoder, one interface.
-        self.policy = make_decoder(
-            ic.decoder,
-            threshold=ic.threshold if ic.threshold is not None else spec.threshold,
-            min_time_s=ic.min_time_s,
-            refractory_s=ic.refractory_s,
-            classes=spec.classes,
-            max_gap_s=net.stale_ms / 1e3,
-            grammar=ic.grammar,
-            commit_prob=ic.commit_prob,
-            reset_rest_s=ic.reset_rest_s,
-            max_frames=ic.max_frames,
-        )
+        # [intent] decoder: the threshold policy or the GEP decoder, one interface
+        # (built as check-config builds it: hrc.robot.startup).
+        self.policy = intent_decoder(config, spec)
         # Explanations (docs/explanations.md): records to a log and to listeners.
         ex = config.explain
         self.explainer = Explainer(spec.classes, max_pressure=spec.max_pressure, decoder=ic.decoder)
@@ -137,7 +117,7 @@ class RobotDaemon:
         self.explain_to = ex.addresses()
         self.explain_log = JsonLinesLog(ex.log) if ex.log else None
         self.responses: dict[str, ProMP | PlanEpisode] = {
-            g: _load_response(p) for g, p in config.responses.paths().items()
+            g: load_response(p) for g, p in config.responses.paths().items()
         }
         #: The planned response running now (task responses), and the arm's last
         #: reported pose (the next plan step starts there).
