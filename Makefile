@@ -76,3 +76,28 @@ install:
 		echo "installed: edit /etc/hrc/*.toml, check with hrc-robot/hrc-human check-config and doctor,"; \
 		echo "then: systemctl enable --now hrc-robot (robot PC) or hrc-human (glove PC)"; \
 	fi
+	@$(MAKE) --no-print-directory install-key
+
+## install-key: the MAC key both shipped configs name ([security] key_file), mode 0600
+## and owned by the daemons' user; an existing key is never touched. Staged with
+## DESTDIR (a package), no key is made (each site needs its own secret): the exact
+## command is printed instead. Both hosts need the same key: copy it over (docs/security.md).
+HRC_KEY  ?= /etc/hrc/hrc.key
+HRC_USER ?= hrc
+KEYGEN   ?= $(PREFIX)/bin/hrc-robot keygen
+.PHONY: install-key
+install-key:
+	@if [ -n "$(DESTDIR)" ]; then \
+		echo "no key staged: on the target host, as root, run:"; \
+		echo "  $(KEYGEN) -o $(HRC_KEY) && chown $(HRC_USER): $(HRC_KEY)"; \
+		echo "(on one host; then copy $(HRC_KEY) to the other over a secure channel)"; \
+	elif [ -e "$(HRC_KEY)" ] || [ -L "$(HRC_KEY)" ]; then \
+		echo "$(HRC_KEY): exists, kept (never overwritten)"; \
+	else \
+		$(KEYGEN) -o $(HRC_KEY) || { \
+			echo "could not create $(HRC_KEY); run: $(KEYGEN) -o $(HRC_KEY) && chown $(HRC_USER): $(HRC_KEY)"; \
+			exit 1; }; \
+		chown $(HRC_USER): $(HRC_KEY) || { \
+			echo "$(HRC_KEY) is not the daemons' yet; run: chown $(HRC_USER): $(HRC_KEY)"; \
+			exit 1; }; \
+	fi

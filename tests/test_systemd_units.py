@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from conftest import require_tool
 
+from hrc.ops.problems import EXIT_CONFIG
 from hrc.robot.servo.process import ServoProcessConfig
 
 SYSTEMD = Path(__file__).resolve().parents[1] / "systemd"
@@ -102,6 +103,16 @@ def test_daemon_units_notify_watchdog_restart_user(name: str) -> None:
     assert s["LogsDirectory"] == ["hrc"]
     daemon = name.removeprefix("hrc-").removesuffix(".service")
     assert s["ExecStart"][0].endswith(f"run --config /etc/hrc/{daemon}.toml")
+
+
+@pytest.mark.parametrize("name", ["hrc-human.service", "hrc-robot.service"])
+def test_a_config_error_is_not_restarted(name: str) -> None:
+    # `run` exits EXIT_CONFIG after one journal line per problem: restarting cannot
+    # fix a configuration, so the unit must not loop into start-limit-hit.
+    s = unit(name)["Service"]
+    assert s["Restart"] == ["on-failure"]
+    assert s["RestartPreventExitStatus"] == [str(EXIT_CONFIG)]
+    assert EXIT_CONFIG == 78  # sysexits EX_CONFIG, as the docs and the units say
 
 
 def test_robot_unit_permits_what_the_servo_process_asks_for() -> None:
