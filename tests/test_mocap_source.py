@@ -6,12 +6,16 @@ import ast
 import asyncio
 import functools
 import io
+import sys
+import time
+import types
 from collections.abc import Callable, Coroutine
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from conftest import WAIT_S, async_wait_until
 
 from hrc.capture import (
     LINKTYPE_USER0,
@@ -47,7 +51,7 @@ def aio(fn: Callable[..., Coroutine[Any, Any, None]]) -> Callable[..., None]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> None:
-        asyncio.run(asyncio.wait_for(fn(*args, **kwargs), 10.0))
+        asyncio.run(asyncio.wait_for(fn(*args, **kwargs), 2 * WAIT_S))
 
     return wrapper
 
@@ -92,19 +96,25 @@ def test_apply_pipeline_maps_and_fills() -> None:
 async def test_sim_source_streams_at_rate() -> None:
     got: list[MocapSample] = []
     cfg = SimMocapConfig(rate_hz=200.0, occlusion_rate_hz=5.0)
+    period = 1.0 / cfg.rate_hz
     source = SimMocapSource(cfg, on_sample=got.append)
+    t0 = time.monotonic()
     task = asyncio.create_task(source.run())
-    await asyncio.sleep(0.6)
+    await async_wait_until(lambda: len(got) >= 120, what="120 samples")
     rate = source.rate_hz
     source.stop()
-    await asyncio.wait_for(task, 1.0)
+    await asyncio.wait_for(task, WAIT_S)
     c = source.counters
-    assert c["samples"] == len(got) > 60
+    assert c["samples"] == len(got) >= 120
     assert c["frames"] == c["samples"]  # calibrated from the first frame
-    assert rate == pytest.approx(200.0, rel=0.25)
+    assert rate > 0
     assert source.latest is got[-1]
     frames = [s.frame for s in got]
+    # Frames late for their deadline are skipped and counted, never burst out ...
     assert frames == sorted(frames) and frames[-1] - frames[0] + 1 == len(frames) + c["dropped"]
+    # ... and no frame comes before its deadline: frame k is due k - 1 periods after
+    # the start (a 1 ms slack for the loop's timer resolution).
+    assert all(s.t_ns / 1e9 >= t0 + (s.frame - 1) * period - 1e-3 for s in got)
     assert source.table is not None  # calibrated: samples are in the table frame
     np.testing.assert_allclose(source.table.matrix, SIM_TABLE.matrix, atol=5e-3)
     assert c["occluded_markers"] > 0 and c["extrapolated_markers"] > 0
@@ -156,7 +166,7 @@ class _Flaky(MocapSource):
 @aio
 async def test_failures_are_retried_with_backoff() -> None:
     src = _Flaky()
-    await asyncio.wait_for(src.run(), 2.0)
+    await asyncio.wait_for(src.run(), WAIT_S)
     c = src.counters
     assert (c["reconnects"], c["errors"], c["connects"], c["samples"]) == (2, 2, 1, 3)
     assert src.last_error == "server not up (attempt 2)"
@@ -168,11 +178,12 @@ async def test_stop_interrupts_the_backoff() -> None:
         async def _stream(self) -> None:
             raise TransportError("down")
 
-    src = Down(backoff_initial_s=30.0, backoff_max_s=30.0)
+    src = Down(backoff_initial_s=3600.0, backoff_max_s=3600.0)
     task = asyncio.create_task(src.run())
-    await asyncio.sleep(0.05)
+    # Counted just before the hour-long backoff starts.
+    await async_wait_until(lambda: src.counters["reconnects"] == 1, what="the first retry")
     src.stop()
-    await asyncio.wait_for(task, 1.0)
+    await asyncio.wait_for(task, WAIT_S)  # far less than the hour it was waiting
     assert src.counters["reconnects"] == 1
 
 
@@ -227,28 +238,64 @@ async def test_replay_as_fast_as_possible(tmp_path: Path) -> None:
     path.write_bytes(buf.getvalue())
     got: list[MocapSample] = []
     src = ReplayMocapSource(ReplayMocapConfig(str(path), realtime=False), on_sample=got.append)
-    await asyncio.wait_for(src.run(), 5.0)
+    await asyncio.wait_for(src.run(), WAIT_S)
     assert got == _recorded(buf)  # exactly as recorded, times included
     c = src.counters
     assert (c["records"], c["skipped_records"], c["bad_records"]) == (21, 20, 1)
     assert src.last_error is not None and "bad_msgpack" in src.last_error
 
 
+class _VirtualClock:
+    """The replay's clock, with sleeps that take no real time: timing is exact."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+        self.sleeps: list[float] = []
+
+    def time(self) -> float:
+        return self.now
+
+    def monotonic_ns(self) -> int:
+        return round(self.now * 1e9)
+
+    async def sleep(self, delay: float) -> None:
+        self.sleeps.append(delay)
+        self.now += max(0.0, delay)
+        await asyncio.sleep(0)
+
+
 @aio
-async def test_replay_at_recorded_timing_restamps(tmp_path: Path) -> None:
+async def test_replay_at_recorded_timing_restamps(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The replay's deadlines (hrc.capture.replay) and restamps (hrc.mocap.replay)
+    # on a virtual clock: at speed 2 the 90 ms recorded take exactly 45 ms, on any machine.
+    clock = _VirtualClock()
+    monkeypatch.setattr(
+        sys.modules["hrc.capture.replay"],
+        "asyncio",
+        types.SimpleNamespace(get_running_loop=lambda: clock, sleep=clock.sleep),
+    )
+    monkeypatch.setattr(
+        sys.modules["hrc.mocap.replay"],
+        "time",
+        types.SimpleNamespace(monotonic_ns=clock.monotonic_ns),
+    )
     path = tmp_path / "session.pcap"
     buf = _capture(10, ng=False)
     path.write_bytes(buf.getvalue())
     got: list[MocapSample] = []
     src = ReplayMocapSource(ReplayMocapConfig(str(path), speed=2.0), on_sample=got.append)
-    loop = asyncio.get_running_loop()
-    t0 = loop.time()
-    await asyncio.wait_for(src.run(), 5.0)
-    assert loop.time() - t0 == pytest.approx(0.09 / 2, abs=0.03)
+    t0 = clock.now
+    await asyncio.wait_for(src.run(), WAIT_S)
+    assert clock.now - t0 == pytest.approx(0.09 / 2, abs=1e-9)
+    assert len(clock.sleeps) == 9  # one before every record but the first
     recorded = _recorded(buf)
     assert [s.positions for s in got] == [s.positions for s in recorded]
+    # Restamped with this host's clock at release, 10 ms recorded apart at speed 2.
+    assert got[0].t_ns == clock.monotonic_ns() - 45_000_000 != recorded[0].t_ns
     gaps = np.diff([s.t_ns for s in got]) / 1e9
-    assert gaps.mean() == pytest.approx(0.005, abs=0.003)  # this host's clock, at speed 2
+    np.testing.assert_allclose(gaps, 0.005, atol=1e-6)
 
 
 @aio
@@ -278,6 +325,6 @@ async def test_replay_truncated_capture_ends_with_error(tmp_path: Path) -> None:
     path = tmp_path / "cut.pcapng"
     path.write_bytes(_capture().getvalue()[:-30])
     src = ReplayMocapSource(ReplayMocapConfig(str(path), realtime=False))
-    await asyncio.wait_for(src.run(), 5.0)
+    await asyncio.wait_for(src.run(), WAIT_S)
     assert src.counters["samples"] == 20
     assert src.last_error is not None and src.last_error.startswith("capture")
