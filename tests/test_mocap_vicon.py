@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import WAIT_S, async_wait_until
 
 from hrc.errors import TransportError
 from hrc.fingers import FINGERS
@@ -76,7 +77,7 @@ class FakeClient:
     def GetFrame(self) -> bool:
         if self.frames_left <= 0:
             raise FakeDataStreamError("Not connected")
-        time.sleep(self.period_s)  # ServerPush: blocks until the next frame
+        time.sleep(self.period_s)  # pacing, not a wait: ServerPush blocks until the next frame
         self.frames_left -= 1
         self.frame += 1
         self.obs = self.hand.observation((self.frame - 5000) * 0.01, self.frame)
@@ -120,7 +121,7 @@ def test_missing_sdk_raises_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> 
     assert "not on PyPI" in SDK_MISSING and "pip install" in SDK_MISSING
     source = ViconMocapSource(ViconMocapConfig())
     with pytest.raises(TransportError, match="not on PyPI"):
-        asyncio.run(asyncio.wait_for(source.run(), 5.0))
+        asyncio.run(asyncio.wait_for(source.run(), WAIT_S))
     assert source.counters["reconnects"] == 0  # not retried: retrying cannot install it
 
 
@@ -186,14 +187,15 @@ def test_streams_off_the_loop_and_reconnects() -> None:
 
     async def main() -> None:
         task = asyncio.create_task(source.run())
-        while len(got) < 80:
-            await asyncio.sleep(0.01)
+        await async_wait_until(lambda: len(got) >= 80, what="80 samples")
         source.stop()
-        t0 = time.monotonic()
-        await task
-        assert time.monotonic() - t0 < 0.5
+        await asyncio.wait_for(task, WAIT_S)
 
-    asyncio.run(asyncio.wait_for(main(), 10.0))
+    asyncio.run(asyncio.wait_for(main(), 2 * WAIT_S))
+    # Stop is prompt: the worker left after its current GetFrame, not at the end of the
+    # 40-second stream, and did not have to be abandoned in the SDK.
+    assert clients[1].frames_left > 0 and not clients[1].connected
+    assert "still blocked" not in (source.last_error or "")
     assert threads == {threading.get_ident()}
     c = source.counters
     assert (c["connects"], c["reconnects"]) == (2, 1)
@@ -230,11 +232,10 @@ def test_missing_subject_is_retried_and_reported() -> None:
 
     async def main() -> None:
         task = asyncio.create_task(source.run())
-        while source.counters["reconnects"] < 3:
-            await asyncio.sleep(0.01)
+        await async_wait_until(lambda: source.counters["reconnects"] >= 3, what="3 retries")
         source.stop()
-        await task
+        await asyncio.wait_for(task, WAIT_S)
 
-    asyncio.run(asyncio.wait_for(main(), 10.0))
+    asyncio.run(asyncio.wait_for(main(), 2 * WAIT_S))
     assert source.counters["samples"] == 0 and source.counters["connects"] == 0
     assert source.last_error is not None and "subject 'glove2' not found" in source.last_error
