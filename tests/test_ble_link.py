@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import WAIT_S, async_wait_until
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -152,17 +153,20 @@ def test_on_notify_stamps_and_delivers() -> None:
 
 def test_run_counts_failed_connections_and_stops_promptly() -> None:
     async def main() -> BleGloveLink:
+        # An hour's backoff after the first failure: stopping must not wait it out.
         link = BleGloveLink(
-            config(scan_timeout_s=0.2, backoff_initial_s=0.05, backoff_max_s=0.2), lambda f: None
+            config(scan_timeout_s=0.2, backoff_initial_s=3600.0, backoff_max_s=3600.0),
+            lambda f: None,
         )
         task = asyncio.create_task(link.run())
-        await asyncio.sleep(1.0)
+        # Counted just before the backoff starts (no adapter, or no such device).
+        await async_wait_until(lambda: link.counters["connect_failures"] >= 1, what="a failure")
         link.stop()
-        await asyncio.wait_for(task, 2.0)
+        await asyncio.wait_for(task, WAIT_S)  # far less than the hour it was waiting
         return link
 
-    link = asyncio.run(asyncio.wait_for(main(), 10.0))
-    assert link.counters["connect_failures"] >= 1
+    link = asyncio.run(asyncio.wait_for(main(), 2 * WAIT_S))
+    assert link.counters["connect_failures"] == 1  # it was in the backoff when stopped
     assert link.counters["connects"] == 0
     assert link.last_error is not None
     assert not link.connected
@@ -177,7 +181,7 @@ def test_run_gives_up_after_the_configured_time() -> None:
         with pytest.raises(TransportError, match=r"no connection for 0\.3 s"):
             await link.run()
 
-    asyncio.run(asyncio.wait_for(main(), 10.0))
+    asyncio.run(asyncio.wait_for(main(), 2 * WAIT_S))
 
 
 def test_importing_never_needs_bleak() -> None:
