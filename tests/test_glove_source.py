@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
+import sys
+import types
 from collections.abc import Coroutine
 from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import WAIT_S, async_wait_until
 
 from hrc.capture import LINKTYPE_USER0, LINKTYPE_USER1, CaptureRecord, PcapngWriter, PcapWriter
 from hrc.glove.ble_link import BleGloveLink
@@ -24,7 +26,7 @@ from hrc.glove.source import GloveSource, ReplayGloveSource, open_glove_source
 EPOCH_NS = 1_700_000_000_000_000_000
 
 
-def run(coro: Coroutine[Any, Any, Any], timeout: float = 10.0) -> Any:
+def run(coro: Coroutine[Any, Any, Any], timeout: float = 2 * WAIT_S) -> Any:
     return asyncio.run(asyncio.wait_for(coro, timeout))
 
 
@@ -48,6 +50,31 @@ def write_capture(path: Path, reads: list[tuple[float, bytes]]) -> None:
             w.write((EPOCH_NS + round(t * 1e9), data))
 
 
+class VirtualClock:
+    """The replay's clock (``hrc.capture.replay``) with sleeps that take no real time:
+    how long a replay waits is then exact, on any machine."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+        self.sleeps: list[float] = []
+
+    def time(self) -> float:
+        return self.now
+
+    async def sleep(self, delay: float) -> None:
+        self.sleeps.append(delay)
+        self.now += max(0.0, delay)
+        await asyncio.sleep(0)
+
+
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> VirtualClock:
+    c = VirtualClock()
+    shim = types.SimpleNamespace(get_running_loop=lambda: c, sleep=c.sleep)
+    monkeypatch.setattr(sys.modules["hrc.capture.replay"], "asyncio", shim)
+    return c
+
+
 def timed(frames: list[GloveFrame]) -> list[tuple[tuple[int, ...], float]]:
     out: list[tuple[tuple[int, ...], float]] = []
     for f in frames:
@@ -60,12 +87,11 @@ def timed(frames: list[GloveFrame]) -> list[tuple[tuple[int, ...], float]]:
     ("name", "min_frames"), [("glove-clean.pcap", 581), ("glove-faults.pcap", 570)]
 )
 def test_replay_of_the_shared_samples_as_fast_as_possible(
-    samples_dir: Path, name: str, min_frames: int
+    samples_dir: Path, name: str, min_frames: int, clock: VirtualClock
 ) -> None:
     path = samples_dir / name
-    t = time.monotonic()
     frames, source = replay(path, realtime=False)
-    assert time.monotonic() - t < 5.0  # ~7 s of recording, not replayed at pace
+    assert clock.sleeps == []  # ~7 s of recording, not replayed at pace: never waited
     assert len(frames) >= min_frames
     score = score_frames(timed(frames), truth(path))
     assert score.false_frames == 0
@@ -78,17 +104,19 @@ def test_replay_of_the_shared_samples_as_fast_as_possible(
     assert frames == capture_frames(path)
 
 
-def test_replay_at_recorded_timing_with_speed(tmp_path: Path) -> None:
+def test_replay_at_recorded_timing_with_speed(tmp_path: Path, clock: VirtualClock) -> None:
     sent = grab_release(30, seed=3)  # ~0.35 s recorded
     link = simulate_link(sent, seed=1)
     path = tmp_path / "glove.pcap"
     write_capture(path, link.reads)
     recorded = link.reads[-1][0] - link.reads[0][0]
-    t = time.monotonic()
+    t = clock.now
     frames, _ = replay(path, realtime=True, speed=2.0)
-    elapsed = time.monotonic() - t
     assert [f.pressures for f in frames] == sent
-    assert recorded / 2 * 0.8 < elapsed < recorded / 2 + 1.0
+    # The last read is released half the recorded time after the first (pcap stamps
+    # are whole microseconds: a microsecond's slack).
+    assert clock.now - t == pytest.approx(recorded / 2, abs=1e-6)
+    assert len(clock.sleeps) == len(link.reads) - 1
 
 
 def test_stop_ends_a_replay_early(tmp_path: Path) -> None:
@@ -96,19 +124,20 @@ def test_stop_ends_a_replay_early(tmp_path: Path) -> None:
     path = tmp_path / "long.pcap"
     write_capture(path, link.reads)
 
-    async def main() -> tuple[list[GloveFrame], float]:
+    async def main() -> tuple[list[GloveFrame], int]:
         frames: list[GloveFrame] = []
         source = ReplayGloveSource(path, frames.append)
         task = asyncio.create_task(source.run())
-        await asyncio.sleep(0.2)
-        t = time.monotonic()
+        await async_wait_until(lambda: len(frames) >= 10, what="10 frames")
+        n = len(frames)
         source.stop()
-        await asyncio.wait_for(task, 2.0)
-        return frames, time.monotonic() - t
+        await asyncio.wait_for(task, WAIT_S)
+        return frames, n
 
-    frames, stop_latency = run(main())
-    assert 0 < len(frames) < 200
-    assert stop_latency < 0.5
+    frames, at_stop = run(main())
+    # It ended at the next record: no frame after the stop (nor the final flush) ...
+    assert len(frames) == at_stop
+    assert 0 < len(frames) < 400  # ... long before the recording's end
 
 
 def test_replay_skips_other_link_types(tmp_path: Path) -> None:
