@@ -496,6 +496,22 @@ def _valid_controls() -> list[tuple[str, str, ControlDatagram]]:
             "Counter names and values with non-ASCII text.",
             _ctrl(Status(uptime_s=1.5, counters={"Größe": 3, "状態": "良い"})),
         ),
+        *(
+            (
+                f"control_status_part_{p.part}_of_3",
+                (
+                    f"Part {p.part} of 3 of status answer 42 (6 counters in all):"
+                    f" {_PART_NOTES[p.part]}; the three reassemble to one status (SPEC.md 5.3)."
+                ),
+                _ctrl(p, seq=20 + p.part),
+            )
+            for p in STATUS_PARTS
+        ),
+        (
+            "control_status_request_part",
+            "Ask for part 2 of the status answer 42 (the client's request for a missing part).",
+            _ctrl(StatusRequest(answer=42, part=2), seq=30),
+        ),
         (
             "control_stop",
             "The sender is going away.",
@@ -538,6 +554,40 @@ def _valid_controls() -> list[tuple[str, str, ControlDatagram]]:
             ),
         ),
     ]
+
+
+#: A status answer in three numbered parts (answer 42): security and loss first, the
+#: zero last; part 1 counts the 3 counters it does not carry (counters_omitted).
+STATUS_PARTS: Final[tuple[Status, ...]] = (
+    Status(
+        uptime_s=3600.25,
+        counters={
+            "control_rx_bad_bad_trailer": 3,
+            "drop_replay": 1,
+            "tap_zenoh_dropped": 12,
+            "counters_omitted": 3,
+        },
+        answer=42,
+        part=1,
+        parts=3,
+        total=6,
+    ),
+    Status(
+        uptime_s=3600.25,
+        counters={"frames_sent": 313_200, "glove_rate_hz": 86.96},
+        answer=42,
+        part=2,
+        parts=3,
+        total=6,
+    ),
+    Status(uptime_s=3600.25, counters={"subscribers": 0}, answer=42, part=3, parts=3, total=6),
+)
+
+_PART_NOTES: Final[dict[int, str]] = {
+    1: "security and loss counters first, and counters_omitted (the 3 it lacks)",
+    2: "the other non-zero counters",
+    3: "the zero-valued counter, ranked last",
+}
 
 
 _EXPLANATION_FULL: Final = Explanation(
@@ -676,6 +726,13 @@ def _noncanonical_controls() -> list[tuple[str, str, bytes, ControlDatagram]]:
         "A number field sent as msgpack float32 (0xca) decodes to that value.",
         b"\x82\xa4type\xa6status\xa8uptime_s\xca" + struct.pack(">f", 2.5),
         Status(uptime_s=2.5),
+    )
+    add(
+        "control_status_part_defaults",
+        "A status that writes its part fields at their defaults (one part of one): the"
+        " encoder leaves them out, decoders accept them.",
+        _pack({"type": "status", "uptime_s": 1.0, "answer": 0, "part": 1, "parts": 1, "total": 0}),
+        Status(uptime_s=1.0),
     )
     add(
         "control_int_for_number",
@@ -1106,6 +1163,36 @@ def _invalid_controls() -> list[tuple[str, str, bytes, str]]:
             "bad_field",
         ),
         (
+            "control_status_part_over_parts",
+            "Status part 3 of an answer in 2 parts.",
+            body({"type": "status", "uptime_s": 1.0, "answer": 7, "part": 3, "parts": 2}),
+            "bad_field",
+        ),
+        (
+            "control_status_part_zero",
+            "Status part 0 (parts are numbered from 1).",
+            body({"type": "status", "uptime_s": 1.0, "answer": 7, "part": 0, "parts": 2}),
+            "bad_field",
+        ),
+        (
+            "control_status_parts_over_max",
+            "Status answer in 9 parts (at most 8).",
+            body({"type": "status", "uptime_s": 1.0, "answer": 7, "part": 1, "parts": 9}),
+            "bad_field",
+        ),
+        (
+            "control_status_parts_not_uint",
+            "Status parts is a str.",
+            body({"type": "status", "uptime_s": 1.0, "answer": 7, "part": 1, "parts": "2"}),
+            "bad_field",
+        ),
+        (
+            "control_status_request_part_over_max",
+            "A status_request for part 9 (answers have at most 8).",
+            body({"type": "status_request", "answer": 7, "part": 9}),
+            "bad_field",
+        ),
+        (
             "control_explanation_missing_n",
             "Explanation without its record number n.",
             body({"type": "explanation", "event": "decision", "t_s": 1.0}),
@@ -1301,6 +1388,11 @@ CONTROL only:
 `fields` lists every field of the message type (SPEC.md section 5) with the
 value a decoder yields: absent optional fields take their defaults, unknown
 body keys are not listed, `markers` is an array of str and `counters` a map.
+
+`control_status_part_1_of_3` .. `_3_of_3` are the three parts of one status
+answer (SPEC.md 5.3): joined, they are one status with the six counters of
+parts 1 to 3 in that order (part 1's `counters_omitted` is not a counter of the
+answer, and no counters are left over).
 
 ## Numbers
 

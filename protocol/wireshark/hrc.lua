@@ -28,6 +28,7 @@ local TRAILER_SIZE = 8
 local CONTROL_HEADER = 16
 local CONTROL_MAX_BODY = 1024
 local MAX_STR, MAX_BIN, MAX_ITEMS, MAX_DEPTH = 256, 256, 64, 4
+local STATUS_MAX_PARTS = 8 -- parts of one status answer (SPEC.md 5.3)
 
 local FINGERS = { "thumb", "index", "middle", "ring", "pinky" }
 local FINGER_TITLE = { "Thumb", "Index", "Middle", "Ring", "Pinky" }
@@ -118,6 +119,11 @@ local KNOWN = {
     t3_ns = { "uint", ProtoField.uint64("hrc.control.t3_ns", "t3: reply sent (ns)", base.DEC) },
     uptime_s = { "num", ProtoField.double("hrc.control.uptime_s", "Uptime (s)") },
     counters = { "map", ProtoField.string("hrc.control.counter", "Counter") },
+    -- status answers in numbered parts (SPEC.md 5.3)
+    answer = { "uint", ProtoField.uint64("hrc.control.answer", "Status answer id", base.DEC) },
+    part = { "uint", ProtoField.uint64("hrc.control.part", "Part", base.DEC) },
+    parts = { "uint", ProtoField.uint64("hrc.control.parts", "Parts in the answer", base.DEC) },
+    total = { "uint", ProtoField.uint64("hrc.control.total", "Counters in the answer", base.DEC) },
     reason = { "str", ProtoField.string("hrc.control.reason", "Reason") },
     -- explanation (robot -> listeners, docs/explanations.md)
     event = { "str", ProtoField.string("hrc.control.event", "Event") },
@@ -142,8 +148,8 @@ local MESSAGES = {
         { "units", "frame", "glove_profile", "glove_rate_hz", "mocap_source", "mocap_rate_hz", "lease_ms" } },
     ping = { { "id", "t1_ns" }, {} },
     pong = { { "id", "t1_ns", "t2_ns", "t3_ns" }, {} },
-    status_request = { {}, {} },
-    status = { { "uptime_s" }, { "counters" } },
+    status_request = { {}, { "answer", "part" } },
+    status = { { "uptime_s" }, { "counters", "answer", "part", "parts", "total" } },
     stop = { {}, { "reason" } },
     explanation = { { "event", "t_s", "n" },
         { "decoder", "gesture", "prob", "history", "parse", "next", "action", "reason", "rejected",
@@ -718,6 +724,36 @@ local function add_value_tree(tree, tvb, node)
     end
 end
 
+-- status / status_request: part 1..parts, parts 1..STATUS_MAX_PARTS (SPEC.md 5.3).
+-- Returns "part k/n of answer a" for the Info column of a split answer.
+local function small_uint(node, default)
+    if node == nil then return default end
+    if node.t ~= "uint" then return nil end
+    return tonumber(tostring(node.v))
+end
+
+local function check_parts(body_tree, type_name, present)
+    if type_name ~= "status" and type_name ~= "status_request" then return nil end
+    local part = small_uint(present["part"], 1)
+    local parts = type_name == "status" and small_uint(present["parts"], 1) or STATUS_MAX_PARTS
+    if part == nil or parts == nil then return nil end -- a wrong type: flagged above
+    if parts < 1 or parts > STATUS_MAX_PARTS or part < 1 or part > parts then
+        body_tree:add_proto_expert_info(E.bad_field, string.format(
+            "%s part %d of %d: parts are numbered 1..parts, at most %d", type_name, part,
+            type_name == "status" and parts or STATUS_MAX_PARTS, STATUS_MAX_PARTS))
+        return nil
+    end
+    local a = present["answer"]
+    local answer = (a and a.t == "uint") and tostring(a.v) or "0"
+    if type_name == "status" and parts > 1 then
+        return string.format("part %d/%d of answer %s", part, parts, answer)
+    end
+    if type_name == "status_request" and answer ~= "0" then
+        return string.format("for part %d of answer %s", part, answer)
+    end
+    return nil
+end
+
 local function dissect_body(tvb, pinfo, tree, off, body_len)
     local stop = off + body_len
     local body_tree = tree:add(F.c_body, tvb:range(off, body_len))
@@ -795,6 +831,8 @@ local function dissect_body(tvb, pinfo, tree, off, body_len)
             end
         end
     end
+    local where = check_parts(body_tree, type_name, present)
+    if where then return type_name .. " " .. where end
     return (type_name or "?") .. (#summary > 0 and (" " .. table.concat(summary, " ")) or "")
 end
 
