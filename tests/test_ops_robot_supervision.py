@@ -20,12 +20,13 @@ from hrc.errors import TransportError
 from hrc.human.status_client import query_status
 from hrc.ops.liveness import ServoLiveness
 from hrc.ops.sdnotify import Notifier
-from hrc.ops.status_server import MAX_COUNTERS, StatusServer, fit_status, flatten_status
+from hrc.ops.status_server import StatusServer, flatten_status
 from hrc.robot.config import load_robot_config
 from hrc.robot.daemon import RobotDaemon
 from hrc.robot.intent.build import random_weights, save_model
 from hrc.robot.intent.model_spec import ModelSpec
 from hrc.wire import ControlDatagram, Ping, Status, StatusRequest, decode_datagram, encode_control
+from hrc.wire.status_parts import merge_parts, split_status
 
 
 def robot_config(tmp: Path) -> Path:
@@ -223,19 +224,20 @@ _values = st.recursive(
 
 @settings(max_examples=60)
 @given(st.dictionaries(st.text(min_size=1, max_size=40), _values, max_size=80), st.floats(0, 1e9))
-def test_any_status_fits_one_control_datagram(status: dict[str, object], uptime: float) -> None:
+def test_any_status_fits_control_datagrams(status: dict[str, object], uptime: float) -> None:
     flat = flatten_status(status)
-    fitted = fit_status(flat, uptime)
-    data = encode_control(ControlDatagram(1, 2, fitted))
-    back = decode_datagram(data)
-    assert isinstance(back, ControlDatagram)
-    assert isinstance(back.message, Status)
-    counters = dict(back.message.counters)
-    truncated = counters.pop("truncated", False)
-    assert len(counters) <= MAX_COUNTERS
+    parts = split_status(uptime, flat, answer=1)
+    backs = []
+    for part in parts:  # each part one valid datagram
+        back = decode_datagram(encode_control(ControlDatagram(1, 2, part)))
+        assert isinstance(back, ControlDatagram)
+        assert isinstance(back.message, Status)
+        backs.append(back.message)
+    counters = dict(merge_parts(backs).counters)
+    omitted = counters.pop("counters_omitted", 0)
     for k, v in counters.items():
         assert flat[k] == v
-    assert truncated or len(counters) == len(flat)
+    assert len(counters) + omitted == len(flat)  # what is left out is counted
 
 
 def test_liveness_policy() -> None:

@@ -248,7 +248,7 @@ def test_status_request_gets_status() -> None:
     )
 
 
-def test_oversized_status_is_trimmed_to_fit() -> None:
+def test_oversized_status_is_split_into_parts() -> None:
     many = {f"counter_number_{i:03d}": i for i in range(200)}
     t = make_table(counters=many)
     [d] = replies(t, Robot()(StatusRequest()))
@@ -256,8 +256,10 @@ def test_oversized_status_is_trimmed_to_fit() -> None:
     kept = len(counters) - 1
     assert 0 < kept < 64
     assert counters["counters_omitted"] == 200 - kept
-    assert all(counters[f"counter_number_{i:03d}"] == i for i in range(kept))
-    assert t.counters["status_trimmed"] == 1
+    # Part 1 of several (tests/test_status_parts.py): the zero is ranked last.
+    assert d.message.part == 1 and d.message.parts > 1 and d.message.total == 200
+    assert all(counters[f"counter_number_{i:03d}"] == i for i in range(1, kept + 1))
+    assert t.counters["status_split"] == 1
 
 
 def test_unencodable_reply_is_counted_not_sent() -> None:

@@ -14,7 +14,7 @@ import ipaddress
 import json
 from typing import Any
 
-from hrc.cli.common import port, print_json
+from hrc.cli.common import port
 from hrc.errors import ConfigError, TransportError
 
 
@@ -57,7 +57,8 @@ def status_address(bind_host: str, bind_port: int) -> tuple[str, int]:
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    from hrc.human.status_client import query_status  # noqa: PLC0415
+    from hrc.cli.status_output import show_status  # noqa: PLC0415
+    from hrc.human.status_client import query_status_answer  # noqa: PLC0415
     from hrc.security import client_trailer, key_file_trailer  # noqa: PLC0415
     from hrc.wire import CRC32, Trailer  # noqa: PLC0415
 
@@ -76,15 +77,14 @@ def _cmd_status(args: argparse.Namespace) -> int:
     if port is None:
         raise ConfigError("give --config FILE or --port N (the robot daemon's UDP port)")
     try:
-        st = asyncio.run(query_status(host, port, timeout_s=args.timeout, trailer=trailer))
+        got = asyncio.run(query_status_answer(host, port, timeout_s=args.timeout, trailer=trailer))
     except TransportError:
         raise TransportError(
             f"no status from {host}:{port} within {args.timeout:g} s (is hrc-robot running"
             " there, is this host loopback or its network.human_host, and does this"
             " client use the daemon's key?)"
         ) from None
-    print_json({"uptime_s": st.uptime_s, **st.counters})
-    return 0
+    return show_status(got, as_json=args.json, host=host, port=port)
 
 
 def _cmd_doctor(args: argparse.Namespace) -> int:
@@ -115,6 +115,9 @@ def register(sub: Any, bench: Any) -> None:
         "--key", metavar="FILE", help="the daemon's key file (default: its config's key_file)"
     )
     st.add_argument("--timeout", type=float, default=1.0)
+    st.add_argument(
+        "--json", action="store_true", help="the whole answer: every counter, parts, completeness"
+    )
     st.set_defaults(func=_cmd_status)
 
     dr = sub.add_parser(

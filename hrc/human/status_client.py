@@ -8,6 +8,14 @@ listening) fails at once instead of waiting out the timeout. With a key
 (``[security] key_file``) the request and the answer carry the keyed MAC: pass
 the daemon's trailer (``hrc.security.client_trailer``), or the daemon drops the
 request unanswered.
+
+An answer too big for one datagram comes in numbered parts: part 1 says how
+many, and the client asks for each of the others (``status_request`` with
+``answer`` and ``part``), resending for the ones still missing, and puts them
+back together (``hrc.wire.status_parts``). If parts are still missing at the
+timeout, ``query_status_answer`` returns what arrived with the missing part
+numbers and ``query_status`` raises ``StatusIncompleteError``: counters are never
+dropped silently.
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ import asyncio
 import ipaddress
 import secrets
 import socket
+from dataclasses import dataclass
 from typing import Any
 
 from hrc.errors import DecodeError, TransportError
@@ -29,6 +38,7 @@ from hrc.wire import (
     decode_datagram,
     encode_control,
 )
+from hrc.wire.status_parts import StatusAssembler
 
 
 def status_address(network: NetworkConfig) -> tuple[str, int]:
@@ -46,6 +56,28 @@ def _same_peer(a: tuple[Any, ...], b: tuple[Any, ...]) -> bool:
         return False
 
 
+@dataclass(frozen=True, slots=True)
+class StatusAnswer:
+    """A daemon's answer: its counters (all parts joined, in rank order), how many
+    parts it came in, and the parts that never arrived (``()``: complete)."""
+
+    status: Status
+    parts: int = 1
+    missing: tuple[int, ...] = ()
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing
+
+
+class StatusIncompleteError(TransportError):
+    """Some parts of the answer never arrived; ``answer`` holds the ones that did."""
+
+    def __init__(self, message: str, answer: StatusAnswer) -> None:
+        super().__init__(message)
+        self.answer = answer
+
+
 class _StatusProtocol(asyncio.DatagramProtocol):
     def __init__(
         self, peer: tuple[Any, ...], result: asyncio.Future[Status], trailer: Trailer
@@ -53,6 +85,10 @@ class _StatusProtocol(asyncio.DatagramProtocol):
         self.peer = peer
         self.result = result
         self.trailer = trailer
+        self.assembler = StatusAssembler()
+        #: Set when a new split answer starts: ask for its other parts now.
+        self.started = asyncio.Event()
+        self.parts = 1  # of the whole answer, once it is in
 
     def datagram_received(self, data: bytes, addr: tuple[Any, ...]) -> None:
         if self.result.done() or not _same_peer(addr, self.peer):
@@ -61,8 +97,15 @@ class _StatusProtocol(asyncio.DatagramProtocol):
             dgram = decode_datagram(data, self.trailer)
         except DecodeError:
             return  # a corrupt or foreign datagram: keep waiting for a good one
-        if isinstance(dgram, ControlDatagram) and isinstance(dgram.message, Status):
-            self.result.set_result(dgram.message)
+        if not (isinstance(dgram, ControlDatagram) and isinstance(dgram.message, Status)):
+            return
+        before = self.assembler.current
+        whole = self.assembler.add(dgram.session_id, dgram.message)
+        if whole is not None:
+            self.parts = dgram.message.parts
+            self.result.set_result(whole)
+        elif self.assembler.current != before:
+            self.started.set()
 
     def error_received(self, exc: Exception) -> None:
         if not self.result.done():
@@ -71,17 +114,19 @@ class _StatusProtocol(asyncio.DatagramProtocol):
             )
 
 
-async def query_status(
+async def query_status_answer(
     host: str,
     port: int,
     *,
     timeout_s: float = 1.0,
     resend_s: float = 0.25,
     trailer: Trailer = CRC32,
-) -> Status:
-    """The daemon's ``Status``; raises ``TransportError`` on timeout or a socket error.
+) -> StatusAnswer:
+    """The daemon's whole answer, or as much of it as arrived within ``timeout_s``
+    (``missing`` names the parts that did not); ``TransportError`` when no part
+    arrived at all, or on a socket error.
 
-    ``trailer`` seals the request and verifies the answer: the daemon's own
+    ``trailer`` seals the requests and verifies the answer: the daemon's own
     (a ``MacTrailer`` with its key), CRC-32 only for an insecure daemon.
     """
     loop = asyncio.get_running_loop()
@@ -95,30 +140,88 @@ async def query_status(
     peer = (str(sockaddr[0]), int(sockaddr[1]))
     result: asyncio.Future[Status] = loop.create_future()
     try:
-        transport, _ = await loop.create_datagram_endpoint(
+        transport, proto = await loop.create_datagram_endpoint(
             lambda: _StatusProtocol(peer, result, trailer), remote_addr=peer, family=family
         )
     except OSError as exc:
         raise TransportError(f"cannot open a UDP socket to {host}:{port}: {exc}") from exc
     # A random session per query: replies are matched by peer, not by session.
     session_id = secrets.randbits(32) | 1
+    seq = 0
+
+    def ask() -> None:
+        """A new answer, or each part of the current one still missing."""
+        nonlocal seq
+        current = proto.assembler.current
+        wanted = (
+            [StatusRequest(answer=current[1], part=k) for k in proto.assembler.missing()]
+            if current is not None
+            else [StatusRequest()]
+        )
+        for request in wanted:
+            transport.sendto(encode_control(ControlDatagram(session_id, seq, request), trailer))
+            seq = (seq + 1) & 0xFFFFFFFF
+
     try:
         async with asyncio.timeout(timeout_s):
-            seq = 0
             while True:
-                request = ControlDatagram(session_id, seq, StatusRequest())
-                transport.sendto(encode_control(request, trailer))
-                done, _ = await asyncio.wait({result}, timeout=resend_s)
-                if done:
-                    return result.result()
-                seq += 1
+                ask()
+                proto.started.clear()
+                started = asyncio.ensure_future(proto.started.wait())
+                waiters: set[asyncio.Future[Any]] = {result, started}
+                try:
+                    await asyncio.wait(
+                        waiters, timeout=resend_s, return_when=asyncio.FIRST_COMPLETED
+                    )
+                finally:
+                    started.cancel()
+                if result.done():
+                    return StatusAnswer(result.result(), parts=proto.parts)
     except TimeoutError:
-        raise TransportError(
-            f"no status from {host}:{port} within {timeout_s:g} s (is hrc-human running,"
-            " is this host in network.allow, and does this client use the daemon's key?)"
-        ) from None
+        partial = proto.assembler.partial()
+        if partial is None:
+            raise TransportError(
+                f"no status from {host}:{port} within {timeout_s:g} s (is hrc-human running,"
+                " is this host in network.allow, and does this client use the daemon's key?)"
+            ) from None
+        return StatusAnswer(partial.status, parts=partial.parts, missing=partial.missing)
     finally:
         transport.close()
 
 
-__all__ = ["query_status", "status_address"]
+async def query_status(
+    host: str,
+    port: int,
+    *,
+    timeout_s: float = 1.0,
+    resend_s: float = 0.25,
+    trailer: Trailer = CRC32,
+) -> Status:
+    """The daemon's ``Status``, every part joined; ``TransportError`` on timeout or a
+    socket error, ``StatusIncompleteError`` (a ``TransportError``) when parts are missing."""
+    got = await query_status_answer(
+        host, port, timeout_s=timeout_s, resend_s=resend_s, trailer=trailer
+    )
+    if got.missing:
+        raise StatusIncompleteError(incomplete_message(host, port, got), got)
+    return got.status
+
+
+def incomplete_message(host: str, port: int, answer: StatusAnswer) -> str:
+    """One line saying which parts of the answer never arrived."""
+    missing = ", ".join(map(str, answer.missing))
+    return (
+        f"status from {host}:{port} incomplete: part(s) {missing} of {answer.parts} did not"
+        f" arrive; {answer.status.counters.get('counters_omitted', 0)} counters missing"
+        " (the ones that came are the highest-ranked)"
+    )
+
+
+__all__ = [
+    "StatusAnswer",
+    "StatusIncompleteError",
+    "incomplete_message",
+    "query_status",
+    "query_status_answer",
+    "status_address",
+]

@@ -16,9 +16,10 @@ Policy, beyond the spec's letter:
 * With a MAC trailer (``trailer``), a datagram that does not verify is
   dropped unanswered like a stranger's, and ``replay`` drops verified ones
   seen before (docs/security.md).
-* Replies are checked with the reference decoder before they are sent, and a
-  ``status`` whose counters exceed the CONTROL limits (64 map pairs, a
-  1024-byte body) keeps the counters that fit plus ``counters_omitted``.
+* Replies are checked with the reference decoder before they are sent. A
+  ``status`` is ranked and, when its counters exceed one CONTROL body (64 map
+  pairs, 1024 bytes), split into numbered parts, one datagram per request
+  (``hrc.wire.status_answers``, SPEC.md 5.3).
 """
 
 from __future__ import annotations
@@ -47,12 +48,12 @@ from hrc.wire import (
     decode_datagram,
     encode_control,
 )
+from hrc.wire.status_answers import StatusAnswers
 from hrc.wire.trailer import CRC32, Trailer
 
 Addr: TypeAlias = tuple[str, int]
 Network: TypeAlias = ipaddress.IPv4Network | ipaddress.IPv6Network
 
-_MAX_MAP_PAIRS: Final = 64  # SPEC.md 5.2: map pairs per msgpack map
 _SEQ_MOD: Final = 1 << 32
 
 
@@ -129,6 +130,7 @@ class SubscriberTable:
         self._seq = 0
         self._subs: dict[Addr, Subscriber] = {}
         self._counts: Counter[str] = Counter()
+        self._answers = StatusAnswers()
 
     # -- queries -----------------------------------------------------------------
 
@@ -137,6 +139,8 @@ class SubscriberTable:
         """Every event counted so far, plus the ``subscribers`` gauge."""
         out = dict(self._counts)
         out["subscribers"] = len(self._subs)
+        # status answers: new, split (in parts), parts (served again), expired
+        out.update({f"status_{k}": v for k, v in self._answers.counters.items()})
         return out
 
     @property
@@ -198,7 +202,7 @@ class SubscriberTable:
             return self._reply(pong, peer)
         if isinstance(msg, StatusRequest):
             self._counts["rx_status_request"] += 1
-            return self._status_reply(peer)
+            return self._status_reply(msg, peer, now_ns)
         # hello, pong, status: answers to requests this side never sends.
         self._counts[f"rx_unexpected_{msg.TYPE}"] += 1
         return []
@@ -259,27 +263,15 @@ class SubscriberTable:
         self._counts[f"tx_{msg.TYPE}"] += 1
         return [(data, peer)]
 
-    def _status_reply(self, peer: Addr) -> list[tuple[bytes, Addr]]:
-        status = self._status()
-        items = list(status.counters.items())
-        if len(items) < _MAX_MAP_PAIRS and self._encode(status) is not None:
-            return self._reply(status, peer)
-        # Too many counters: keep the longest prefix that encodes (binary search).
-        lo, hi = 0, min(len(items), _MAX_MAP_PAIRS - 1)
-        while lo < hi:
-            mid = (lo + hi + 1) // 2
-            if self._encode(_trimmed(status, items, mid)) is not None:
-                lo = mid
-            else:
-                hi = mid - 1
-        self._counts["status_trimmed"] += 1
-        return self._reply(_trimmed(status, items, lo), peer)
-
-
-def _trimmed(status: Status, items: list[tuple[str, int | float | str | bool]], n: int) -> Status:
-    counters = dict(items[:n])
-    counters["counters_omitted"] = len(items) - n
-    return Status(uptime_s=status.uptime_s, counters=counters)
+    def _status_reply(
+        self, request: StatusRequest, peer: Addr, now_ns: int
+    ) -> list[tuple[bytes, Addr]]:
+        try:
+            part = self._answers.reply(request, now_ns / 1e9, self._status)
+        except ValueError:  # counters that cannot be split (a NaN uptime, ...)
+            self._counts["tx_invalid_status"] += 1
+            return []
+        return self._reply(part, peer)
 
 
 __all__ = ["Addr", "Subscriber", "SubscriberTable", "allowed", "parse_allowlist"]

@@ -4,9 +4,11 @@ The robot daemon has no CONTROL server of its own (it is the human daemon's
 client), so ``hrc-robot status`` asks it with the same ``status_request`` /
 ``status`` pair the human daemon answers (SPEC.md section 5.3), on the robot
 daemon's bound port. Only loopback and the configured peers are answered, at
-most ``max_per_s`` times a second (a reply is bigger than a request). The
-status is flattened to scalar counters (``servo.lateness_us.p99``) and trimmed
-to fit one CONTROL body; ``truncated`` says when keys were left out.
+most ``max_per_s`` times a second, one datagram per request (a reply is bigger
+than a request). The status is flattened to scalar counters
+(``servo.lateness_us.p99``), ranked, and split into numbered parts when it does
+not fit one CONTROL body (``hrc.wire.status_answers``); the client asks for the
+other parts and puts them back together.
 """
 
 from __future__ import annotations
@@ -18,20 +20,15 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Final
 
-import msgpack
-
 from hrc.errors import DecodeError
 from hrc.security.replay import ReplayGuard
 from hrc.wire import ControlDatagram, Status, StatusRequest, decode_datagram, encode_control
-from hrc.wire.constants import CONTROL_MAX_BODY
+from hrc.wire.status_answers import StatusAnswers
 from hrc.wire.trailer import CRC32, Trailer
 
 Scalar = int | float | str | bool
-#: The wire's limits on a status body (hrc.wire.control): 64 map entries, 256-byte strings.
-MAX_COUNTERS: Final[int] = 60
+#: Text counters are cut to this (the wire's strings hold 256 bytes).
 MAX_TEXT: Final[int] = 200
-# {"type": "status", "uptime_s": f64, "counters": {map32 header}, "truncated": true}
-_ENVELOPE: Final[int] = 64
 _LOOPBACK: Final = (ipaddress.ip_network("127.0.0.0/8"), ipaddress.ip_network("::1/128"))
 
 
@@ -50,34 +47,6 @@ def flatten_status(status: Mapping[str, Any], prefix: str = "") -> dict[str, Sca
         elif hasattr(value, "item"):  # numpy scalars
             out.update(flatten_status({key: value.item()}, prefix))
     return out
-
-
-def fit_status(counters: Mapping[str, Scalar], uptime_s: float) -> Status:
-    """A ``Status`` that encodes within one CONTROL body: keys dropped from the end."""
-    items = list(counters.items())[:MAX_COUNTERS]
-    # Each entry's msgpack size is additive; the envelope (type, uptime, map header,
-    # "truncated") is bounded by _ENVELOPE. One encode at the end checks the sum.
-    budget = CONTROL_MAX_BODY - _ENVELOPE
-    kept: list[tuple[str, Scalar]] = []
-    for k, v in items:
-        size = len(msgpack.packb(k, use_bin_type=True)) + len(msgpack.packb(v, use_bin_type=True))
-        if size > budget:
-            break
-        budget -= size
-        kept.append((k, v))
-    while True:
-        body = dict(kept)
-        if len(kept) < len(counters):
-            body["truncated"] = True
-        st = Status(uptime_s=max(0.0, uptime_s), counters=body)
-        try:
-            encode_control(ControlDatagram(1, 0, st))
-        except ValueError:  # pragma: no cover - the budget above is conservative
-            if not kept:
-                raise
-            kept.pop()
-            continue
-        return st
 
 
 def _network(entry: str) -> ipaddress.IPv4Network | ipaddress.IPv6Network:
@@ -107,6 +76,7 @@ class StatusServer:
         self._seq = 0
         self._tokens = max_per_s
         self._last = self.started
+        self.answers = StatusAnswers()
         self.counters: dict[str, int] = {"answered": 0, "rate_limited": 0, "refused": 0}
 
     def permitted(self, host: str) -> bool:
@@ -148,11 +118,22 @@ class StatusServer:
         if not self._take_token():
             self.counters["rate_limited"] += 1
             return b""  # handled: a request, but not answered now
-        counters = flatten_status({**status(), "status_server": dict(self.counters)})
-        st = fit_status(counters, self.clock() - self.started)
-        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        now = self.clock()
+
+        def snapshot() -> Status:
+            counters = {**status(), "status_server": {**self.counters, **self.answers.counters}}
+            return Status(uptime_s=max(0.0, now - self.started), counters=flatten_status(counters))
+
+        seq = (self._seq + 1) & 0xFFFFFFFF
+        try:
+            part = self.answers.reply(dgram.message, now, snapshot)
+            reply = encode_control(ControlDatagram(self.session_id, seq, part), self.trailer)
+        except ValueError:  # a counter the codec refuses: counted, never a crash
+            self.counters["invalid"] = self.counters.get("invalid", 0) + 1
+            return b""
+        self._seq = seq
         self.counters["answered"] += 1
-        return encode_control(ControlDatagram(self.session_id, self._seq, st), self.trailer)
+        return reply
 
 
-__all__ = ["MAX_COUNTERS", "StatusServer", "fit_status", "flatten_status"]
+__all__ = ["MAX_TEXT", "StatusServer", "flatten_status"]
