@@ -88,6 +88,7 @@ class _Pump:
         self._task: asyncio.Task[None] | None = None
         self.pushes = 0
         self.dropped_clients = 0
+        self.poll_errors = 0
 
     def hello(self) -> str:
         hub = self.source.hub
@@ -134,6 +135,7 @@ class _Pump:
                 msg = self.tick()
             except Exception:  # a feed bug must not end the dashboard
                 log.exception("dashboard poll failed")
+                self.poll_errors += 1
                 msg = None
             if msg is not None:
                 await self._broadcast(msg)
@@ -308,6 +310,17 @@ class DashboardServer:
         self.app = make_app(source, config)
         self._runner: web.AppRunner | None = None
         self.address: tuple[str, int] | None = None
+
+    def counters(self) -> dict[str, int]:
+        """For the daemon's status: browsers connected, pushes sent, slow browsers
+        dropped, feed polls that failed."""
+        pump = self.app[_PUMP_KEY]
+        return {
+            "clients": len(pump.clients),
+            "pushes": pump.pushes,
+            "dropped_clients": pump.dropped_clients,
+            "poll_errors": pump.poll_errors,
+        }
 
     @property
     def url(self) -> str:

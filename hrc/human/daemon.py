@@ -145,6 +145,7 @@ class HumanDaemon:
             else None
         )
         self.dashboard_url = ""
+        self.dashboard_server: Any = None  # hrc.dashboard.server.DashboardServer, once serving
         # [taps] (docs/ecosystem.md): every FRAME also to MCAP / LSL / zenoh, off the loop.
         self.taps = open_taps(
             config.taps,
@@ -196,6 +197,8 @@ class HumanDaemon:
         out.update({f"control_{k}": v for k, v in self.table.counters.items()})
         out.update({f"sensor_{k}": v for k, v in self.sensors.counters().items()})
         out.update(self.taps.counters())
+        if self.dashboard_server is not None:
+            out.update({f"dashboard_{k}": v for k, v in self.dashboard_server.counters().items()})
         return out
 
     def _status(self) -> Status:
@@ -382,6 +385,7 @@ class HumanDaemon:
 
         server = DashboardServer(self.dashboard, self.config.dashboard)
         self.dashboard_url = await server.start()
+        self.dashboard_server = server
         log.info("hrc-human dashboard on %s", self.dashboard_url)
         return server
 

@@ -150,6 +150,7 @@ class RobotDaemon:
             else None
         )
         self.dashboard_url = ""
+        self.dashboard_server: Any = None  # hrc.dashboard.server.DashboardServer, once serving
         # [taps] (docs/ecosystem.md): MCAP / LSL / zenoh, each behind its own writer thread.
         self.taps = open_taps(
             config.taps,
@@ -418,6 +419,9 @@ class RobotDaemon:
             "servo_heartbeat_age_s": round(age, 3),
             "watchdog_fed": self.notifier.counters["watchdog"],
             **st,
+            # Every tap's events/written/dropped/errors, as in hrc-human status.
+            **self.taps.counters(),
+            "dashboard": self.dashboard_server.counters() if self.dashboard_server else {},
         }
 
     def _notify(self) -> None:
@@ -520,6 +524,7 @@ class RobotDaemon:
             if self._transport is not None:
                 self._transport.close()
             raise
+        self.dashboard_server = server
         log.info("hrc-robot dashboard on %s", self.dashboard_url)
         return server
 
