@@ -209,14 +209,28 @@ def test_a_capture_without_hrc_datagrams_says_so_and_exits_1(
     rc, out, err = run(robot.main, ["decode-udp", str(cap)], capsys)
     assert rc == 1
     assert rows(out)[0]["reason"] == "bad_magic"  # the DNS datagram: one line, not hidden
-    assert one_line(err) == (
-        f"hrc-robot: no hrc datagrams in {cap} (3 packets read, link types ethernet 3;"
-        " skipped: fragment 1, not_ip 1)"
-    )
+    assert err.strip().splitlines() == [
+        "hrc-robot: 1 IP fragments skipped (not reassembled)",
+        (
+            f"hrc-robot: no hrc datagrams in {cap} (3 packets read, link types ethernet 3;"
+            " skipped: fragment 1, not_ip 1)"
+        ),
+    ]
     empty = write_capture(tmp_path / "empty.pcapng", [], LINKTYPE_ETHERNET)
     rc, out, err = run(robot.main, ["decode-udp", str(empty), "--port", "9"], capsys)
     assert rc == 1 and out == ""
     assert "no hrc datagrams to or from port 9" in one_line(err) and "0 packets read" in err
+
+
+def test_fragments_are_counted_beside_the_datagrams(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    first = bytearray(ipv4(frame(1)))
+    first[6:8] = b"\x20\x00"  # the first piece of a fragmented datagram
+    cap = write_capture(tmp_path / "f.pcapng", [bytes(first), ipv4(frame(2))])
+    rc, out, err = run(robot.main, ["decode-udp", str(cap)], capsys)
+    assert rc == 0 and [r["seq"] for r in rows(out)] == [2]
+    assert one_line(err) == "hrc-robot: 1 IP fragments skipped (not reassembled)"
 
 
 def test_a_glove_only_session_capture_has_no_datagrams(

@@ -114,6 +114,11 @@ def _cmd_decode_udp(args: argparse.Namespace) -> int:
             where["dst"] = endpoint(pkt.dst, pkt.dport)
             print_json(where | datagram_json(pkt.payload, key))
     stats = demux.stats
+    if stats.skipped["fragment"]:  # a datagram split by IP is not shown: say so
+        print(
+            f"hrc-robot: {stats.skipped['fragment']} IP fragments skipped (not reassembled)",
+            file=sys.stderr,
+        )
     for w in cut:
         warn_truncated("hrc-robot", args.capture, w, f"{stats.packets} records")
     if not found:
