@@ -1,7 +1,9 @@
 """The glove emulator on a real pty, read through the slave device as a host would.
 
-Timing assertions are deliberately loose (the machine may be loaded): the
-period is checked on average, never per message.
+No assertion depends on how fast the machine is: the host reads until it has
+the bytes it expects (with a bounded wait), and timing is checked as what the
+emulator guarantees by construction: no message is written, nor seen by the
+host, before its deadline. (A loaded machine makes messages late, never early.)
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import WAIT_S, wait_until
 
 from hrc.capture import LINKTYPE_USER0, PcapWriter
 from hrc.glove.config import GloveEmulatorConfig
@@ -35,7 +38,7 @@ def bursts(script: list[tuple[int, int, int, int, int]]) -> bytes:
     return b"".join(map(encode_burst, script))
 
 
-def run(coro: Coroutine[Any, Any, Any], timeout: float = 10.0) -> Any:
+def run(coro: Coroutine[Any, Any, Any], timeout: float = 2 * WAIT_S) -> Any:
     return asyncio.run(asyncio.wait_for(coro, timeout))
 
 
@@ -50,29 +53,61 @@ class Port:
     def write(self, data: bytes) -> None:
         os.write(self.fd, data)
 
-    def reads(self, *, seconds: float, until_bytes: int | None = None) -> list[tuple[float, bytes]]:
+    def _read_once(self, timeout_s: float) -> bytes | None:
+        """One read: None when nothing came within ``timeout_s``, b"" when the device went."""
+        ready, _, _ = select.select([self.fd], [], [], max(0.0, timeout_s))
+        if not ready:
+            return None
+        try:
+            data = os.read(self.fd, 4096)
+        except BlockingIOError:
+            return None
+        except OSError:
+            data = b""
+        if not data:  # EOF/EIO: the device went away
+            self.closed_by_device = True
+        return data
+
+    def reads_until(self, n_bytes: int, timeout_s: float = WAIT_S) -> list[tuple[float, bytes]]:
+        """(arrival time, data) of every read until ``n_bytes`` came; fails after the bound."""
         out: list[tuple[float, bytes]] = []
         total = 0
-        end = time.monotonic() + seconds
-        while (left := end - time.monotonic()) > 0:
-            if until_bytes is not None and total >= until_bytes:
-                break
-            ready, _, _ = select.select([self.fd], [], [], left)
-            if not ready:
+        end = time.monotonic() + timeout_s
+        while total < n_bytes:
+            data = self._read_once(end - time.monotonic())
+            if data == b"":
+                raise AssertionError(f"the device went away after {total} of {n_bytes} bytes")
+            if data is None:
+                if time.monotonic() > end:
+                    raise AssertionError(f"timed out after {timeout_s} s: {total}/{n_bytes} bytes")
                 continue
-            try:
-                data = os.read(self.fd, 4096)
-            except OSError:
-                data = b""
-            if not data:  # EOF/EIO: the device went away
-                self.closed_by_device = True
-                break
             out.append((time.monotonic(), data))
             total += len(data)
         return out
 
-    def read(self, **kwargs: Any) -> bytes:
-        return b"".join(d for _, d in self.reads(**kwargs))
+    def read_until(self, n_bytes: int, timeout_s: float = WAIT_S) -> bytes:
+        return b"".join(d for _, d in self.reads_until(n_bytes, timeout_s))
+
+    def read_until_closed(self, timeout_s: float = WAIT_S) -> bytes:
+        """Everything until the device closes its end (as a pulled cable does)."""
+        got = bytearray()
+        end = time.monotonic() + timeout_s
+        while True:
+            data = self._read_once(end - time.monotonic())
+            if data == b"":
+                return bytes(got)
+            if data is None:
+                if time.monotonic() > end:
+                    raise AssertionError(f"timed out after {timeout_s} s: the device stayed open")
+                continue
+            got += data
+
+    def available(self) -> bytes:
+        """What the device has written so far and the host not yet read (no waiting)."""
+        got = bytearray()
+        while (data := self._read_once(0.0)) is not None and data:
+            got += data
+        return bytes(got)
 
     def close(self) -> None:
         os.close(self.fd)
@@ -83,15 +118,17 @@ def test_sends_nothing_until_it_reads_1_then_doubled_messages() -> None:
     with GloveEmulator(script) as emu:
         port = Port(emu.path)
         try:
-            assert port.read(seconds=0.15) == b""
             port.write(b"0x\r\n2")  # not the start byte: still silent
-            assert port.read(seconds=0.1) == b""
+            # Once the emulator has read those bytes, it has decided not to start.
+            wait_until(lambda: emu.counters["host_bytes"] == 5, what="the emulator reading")
             assert not emu.started
+            assert emu.counters["messages_sent"] == 0
+            assert port.available() == b""
             port.write(b"1")
-            data = port.read(seconds=3.0, until_bytes=30 * BURST_SIZE)
+            data = port.read_until(30 * BURST_SIZE)
         finally:
             port.close()
-        assert emu.wait_finished_blocking(2.0)
+        assert emu.wait_finished_blocking(WAIT_S)
     assert data == bursts(script)
     assert data[:12] == bytes([0xFF, 0, 51, 102, 153, 204]) * 2
     c = emu.counters
@@ -101,36 +138,45 @@ def test_sends_nothing_until_it_reads_1_then_doubled_messages() -> None:
     assert all(m.intact for m in emu.messages)
 
 
-def test_period_is_right_on_average() -> None:
+def test_no_message_comes_before_its_deadline() -> None:
     script = static((1, 2, 3, 4, 5), 41)
     with GloveEmulator(script) as emu:
+        period, jitter = emu.period_s, emu.jitter_s
         port = Port(emu.path)
         try:
+            t_start = time.monotonic()  # the glove starts after it reads this '1'
             port.write(b"1")
-            reads = port.reads(seconds=3.0, until_bytes=41 * BURST_SIZE)
+            reads = port.reads_until(41 * BURST_SIZE)
         finally:
             port.close()
     sent = [m.t_sent for m in emu.messages]
     assert len(sent) == 41
-    assert 0.005 < (sent[-1] - sent[0]) / 40 < 0.030
-    # The host sees the same pace (reads may merge on a loaded machine).
-    assert 0.005 < (reads[-1][0] - reads[0][0]) / 40 < 0.030
+    # Message k is due k periods after the start (+- jitter), on absolute deadlines:
+    # on a slow machine a message is late, never early.
+    assert all(t >= t_start + k * period - 2 * jitter for k, t in enumerate(sent))
+    # The host sees the same pace: by any read, no more messages than were due.
+    total = 0
+    for t_read, data in reads:
+        total += len(data)
+        due = int((t_read - t_start + 2 * jitter) / period) + 1
+        assert total <= due * BURST_SIZE, (t_read - t_start, total)
 
 
 def test_without_wait_for_start_it_streams_at_once() -> None:
-    script = random_walk(40, seed=8)
+    script = random_walk(400, seed=8)  # ~4.6 s: still streaming while the host reads
     with GloveEmulator(script, wait_for_start=False) as emu:
-        time.sleep(0.05)  # streaming before anyone opened the port
+        # Streaming before anyone opened the port.
+        wait_until(lambda: emu.counters["messages_sent"] >= 3, what="messages before the open")
         port = Port(emu.path)  # (opening raw flushes what was queued)
         try:
-            data = port.read(seconds=1.0, until_bytes=10**6)
+            data = port.read_until(5 * BURST_SIZE)
+            data += port.available()
         finally:
             port.close()
-        assert emu.wait_finished_blocking(1.0)
-    # Whole bursts from some message on: writes are atomic.
-    assert data
-    assert bursts(script).endswith(data)
+    # Whole bursts, in order, from some message on: writes are atomic.
     assert len(data) % BURST_SIZE == 0
+    at = bursts(script).find(data)
+    assert at >= 0 and at % BURST_SIZE == 0
     assert emu.counters["starts"] == 0
 
 
@@ -139,8 +185,10 @@ def received_with(faults: LinkFaults, script: list[Any], seed: int = 3) -> tuple
         port = Port(emu.path)
         try:
             port.write(b"1")
-            assert emu.wait_finished_blocking(5.0)
-            data = port.read(seconds=0.3)
+            assert emu.wait_finished_blocking(WAIT_S)
+            # Finished: every byte it wrote is queued for the host, and no more will come.
+            data = port.read_until(emu.counters["bytes_written"])
+            data += port.available()
         finally:
             port.close()
     return data, emu
@@ -175,7 +223,7 @@ def test_stalls_deliver_everything_late() -> None:
         port = Port(emu.path)
         try:
             port.write(b"1")
-            reads = port.reads(seconds=4.0, until_bytes=80 * BURST_SIZE)
+            reads = port.reads_until(80 * BURST_SIZE)
         finally:
             port.close()
     assert b"".join(d for _, d in reads) == bursts(script)
@@ -203,13 +251,13 @@ def test_symlink_follows_unplug_and_replug(tmp_path: Path) -> None:
         assert os.readlink(link) == emu.path
         port = Port(str(link))
         port.write(b"1")
-        assert port.read(seconds=2.0, until_bytes=20 * BURST_SIZE)[:12] == encode_burst((5,) * 5)
+        assert port.read_until(20 * BURST_SIZE)[:12] == encode_burst((5,) * 5)
         emu.unplug()
         assert not emu.plugged
         assert not link.exists()
         assert not link.is_symlink()
-        port.read(seconds=1.0, until_bytes=10**6)
-        assert port.closed_by_device  # the host's read fails, as on a pulled USB cable
+        port.read_until_closed()  # the host's read fails, as on a pulled USB cable
+        assert port.closed_by_device
         port.close()
         with pytest.raises(RuntimeError, match="not plugged"):
             _ = emu.path
@@ -217,10 +265,17 @@ def test_symlink_follows_unplug_and_replug(tmp_path: Path) -> None:
         assert os.readlink(link) == emu.path
         port = Port(str(link))
         try:
-            # A power-cycled glove waits for '1' again.
-            assert port.read(seconds=0.1) == b""
+            # A power-cycled glove waits for '1' again: once it has read another byte,
+            # it still has not started, and has sent nothing since the replug.
+            sent = emu.counters["messages_sent"]
+            host_bytes = emu.counters["host_bytes"]
+            port.write(b"0")
+            wait_until(lambda: emu.counters["host_bytes"] > host_bytes, what="the glove reading")
+            assert not emu.started
+            assert emu.counters["messages_sent"] == sent
+            assert port.available() == b""
             port.write(b"1")
-            data = port.read(seconds=2.0, until_bytes=3 * BURST_SIZE)
+            data = port.read_until(3 * BURST_SIZE)
         finally:
             port.close()
         assert data[:BURST_SIZE] in (encode_burst((5,) * 5), encode_burst((6,) * 5))
@@ -251,13 +306,19 @@ def test_replays_a_capture_at_recorded_timing(tmp_path: Path) -> None:
     with GloveEmulator(capture=path) as emu:
         port = Port(emu.path)
         try:
+            t_start = time.monotonic()  # the replay starts after it reads this '1'
             port.write(b"1")
-            reads = port.reads(seconds=2.0, until_bytes=sum(len(d) for _, d in chunks))
+            reads = port.reads_until(sum(len(d) for _, d in chunks))
         finally:
             port.close()
-        assert emu.wait_finished_blocking(1.0)
+        assert emu.wait_finished_blocking(WAIT_S)
     assert b"".join(d for _, d in reads) == b"".join(d for _, d in chunks)
-    assert 0.05 < reads[-1][0] - reads[0][0] < 0.5
+    # At recorded timing: by any read, only the chunks already due (never early).
+    total = 0
+    for t_read, data in reads:
+        total += len(data)
+        assert total <= sum(len(d) for t, d in chunks if t <= t_read - t_start)
+    assert reads[-1][0] - t_start >= 0.1
     assert not emu.messages  # a capture has no message-level ground truth
 
 
@@ -267,7 +328,7 @@ def test_loop_restarts_the_script() -> None:
         port = Port(emu.path)
         try:
             port.write(b"1")
-            data = port.read(seconds=3.0, until_bytes=8 * BURST_SIZE)
+            data = port.read_until(8 * BURST_SIZE)
         finally:
             port.close()
         assert not emu.wait_finished_blocking(0.0)
@@ -330,7 +391,7 @@ def test_from_config_plays_a_text_script(tmp_path: Path) -> None:
         port = Port(emu.path)
         try:
             port.write(b"1")
-            data = port.read(seconds=2.0, until_bytes=3 * BURST_SIZE)
+            data = port.read_until(3 * BURST_SIZE)
         finally:
             port.close()
     assert data == bursts([(1, 2, 3, 4, 5), (255,) * 5, (0,) * 5])
@@ -357,13 +418,13 @@ def test_serve_prints_paths_and_stops_on_sigterm(tmp_path: Path) -> None:
         port = Port(str(link))
         try:
             port.write(b"1")
-            data = port.read(seconds=3.0, until_bytes=BURST_SIZE)
+            data = port.read_until(BURST_SIZE)
         finally:
             port.close()
         assert data[0] == 0xFF
         assert data[:6] == data[6:12]
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=5) == 0
+        assert proc.wait(timeout=WAIT_S) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
