@@ -1,7 +1,9 @@
-"""The human daemon with a serial glove that is unplugged for 1 s and plugged back:
-FRAMEs stop (nothing invented meanwhile), resume within ~1 s of the replug, and
-the first FRAME after it carries GLOVE_RESYNC. Real pty, real UDP, the daemon's
-own serial transport."""
+"""The human daemon with a serial glove that is unplugged for a while and plugged
+back: FRAMEs stop (nothing invented meanwhile), resume at the link's first attempt
+after the replug (its backoff is capped at 1 s), and the first FRAME after it
+carries GLOVE_RESYNC. Real pty, real UDP, the daemon's own serial transport.
+Checked on the FRAMEs' own send stamps and the link's counters, not on how fast
+the machine is."""
 
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from conftest import free_port
+from conftest import async_wait_until, free_port
 
 from hrc.glove.emulator import GloveEmulator
 from hrc.glove.script import random_walk
@@ -20,8 +22,6 @@ from hrc.wire import ControlDatagram, FrameDatagram, FrameFlags, Subscribe, deco
 from hrc.wire import encode_control as enc
 
 TIMEOUT = 20.0
-#: Loose bound on replug -> first FRAME (the link's backoff is capped at 1 s).
-RESUME_BOUND_S = 2.5
 
 
 class Robot(asyncio.DatagramProtocol):
@@ -40,14 +40,6 @@ class Robot(asyncio.DatagramProtocol):
             self.frames.append((time.monotonic(), d))
 
 
-async def wait_until(cond: Any, timeout: float = 5.0) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError("condition not met in time")
-        await asyncio.sleep(0.005)
-
-
 def test_unplug_replug_frames_stop_and_resume_with_resync(tmp_path: Path) -> None:
     link = tmp_path / "hrc-glove"
     port = free_port()
@@ -64,35 +56,50 @@ def test_unplug_replug_frames_stop_and_resume_with_resync(tmp_path: Path) -> Non
             d = HumanDaemon(load_human_config(cfg))
             task = asyncio.create_task(d.run())
             robot = Robot()
-            tr, _ = await loop.create_datagram_endpoint(
-                lambda: robot, local_addr=("127.0.0.1", 0)
-            )
+            tr, _ = await loop.create_datagram_endpoint(lambda: robot, local_addr=("127.0.0.1", 0))
+
+            def glove(name: str) -> int:
+                return int(d.status_counters()[f"glove_{name}"])
+
             try:
                 await asyncio.wait_for(d.ready.wait(), TIMEOUT)
-                sub = ControlDatagram(0x77, 1, Subscribe(lease_ms=5000, name="t"))
+                sub = ControlDatagram(0x77, 1, Subscribe(lease_ms=60000, name="t"))
                 tr.sendto(enc(sub), ("127.0.0.1", port))
-                await wait_until(lambda: len(robot.frames) >= 30)
+                await async_wait_until(lambda: len(robot.frames) >= 30, what="30 frames")
                 emu.unplug()
-                t_unplug = time.monotonic()
-                await asyncio.sleep(1.0)
-                n_before = len(robot.frames)
+                # The link has read all the old glove sent, then lost it.
+                await async_wait_until(lambda: glove("disconnects") == 1, what="the disconnect")
+                t_lost = time.monotonic_ns()
+                # Unplugged while the link retries (each attempt fails: no device).
+                await async_wait_until(lambda: glove("open_failures") >= 4, what="4 failed opens")
+                failures = glove("open_failures")
                 emu.replug()
-                t_replug = time.monotonic()
-                await wait_until(lambda: len(robot.frames) > n_before, timeout=RESUME_BOUND_S + 1)
-                await wait_until(lambda: len(robot.frames) >= n_before + 20)
+                t_replug = time.monotonic_ns()
+                await async_wait_until(
+                    lambda: any(f.t_send_ns > t_replug for _, f in robot.frames),
+                    what="a FRAME after the replug",
+                )
+                await async_wait_until(
+                    lambda: sum(f.t_send_ns > t_replug for _, f in robot.frames) >= 20,
+                    what="20 FRAMEs after the replug",
+                )
+                counters = {k: glove(k) for k in ("opens", "open_failures", "disconnects")}
             finally:
                 d.stop()
                 await asyncio.wait_for(task, TIMEOUT)
                 tr.close()
-        # In flight at the unplug: FRAMEs of messages the glove sent just before it.
-        grace = 0.1
-        during = [f for t, f in robot.frames if t_unplug + grace < t < t_replug]
+        frames = [f for _, f in robot.frames]
+        # FRAMEs of what the glove sent before the unplug were all sent before the link
+        # noticed; none at all while it was unplugged.
+        during = [f for f in frames if t_lost < f.t_send_ns < t_replug]
         assert during == [], f"{len(during)} FRAMEs while the glove was unplugged"
-        t_first, first = next((t, f) for t, f in robot.frames if t > t_replug)
+        after = [f for f in frames if f.t_send_ns > t_replug]
+        assert all(f.t_glove_ns > t_replug for f in after)  # read from the new glove
+        first = after[0]
         assert first.flags & FrameFlags.GLOVE_RESYNC, first
-        resumed = t_first - t_replug
-        assert resumed < RESUME_BOUND_S, resumed
-        return {"resume_s": resumed}
+        # Resumed at the first attempt after the replug: no failed open after it.
+        assert counters == {"opens": 2, "open_failures": failures, "disconnects": 1}
+        return {"resume_s": (first.t_send_ns - t_replug) / 1e9}
 
-    out = asyncio.run(asyncio.wait_for(main(), 60))
+    out = asyncio.run(asyncio.wait_for(main(), 120))
     print(f"FRAMEs resumed {out['resume_s'] * 1e3:.0f} ms after the replug")
