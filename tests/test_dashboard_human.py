@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import aiohttp
-from test_robot_capture_replay import free_port
+from conftest import WAIT_S, free_port
 from test_sensors import BASE, FakeClient
 
 from hrc.capture import open_capture
@@ -40,6 +40,13 @@ async def _find(cfg: BleSensorConfig) -> str:
     return "device"
 
 
+STREAMS = {"pressure", "fingertips", "sensor.room", "link"}
+
+
+def _rows(text: str) -> int:
+    return len(list(csv.DictReader(io.StringIO(text))))
+
+
 async def _session(tmp_path: Path) -> dict[str, Any]:
     sensor = BleSensorConfig(**{**BASE, "format": "<ff", "values": ("t", "rh"), "rate_hz": 20.0})
     cfg = HumanConfig(
@@ -54,7 +61,7 @@ async def _session(tmp_path: Path) -> dict[str, Any]:
     task = asyncio.create_task(d.run())
     out: dict[str, Any] = {"daemon": d}
     try:
-        await asyncio.wait_for(d.ready.wait(), 30)
+        await asyncio.wait_for(d.ready.wait(), WAIT_S)
         url = d.dashboard_url
         async with aiohttp.ClientSession() as http:
             for path in ("", "static/app.js", "static/style.css"):
@@ -63,16 +70,29 @@ async def _session(tmp_path: Path) -> dict[str, Any]:
             async with http.get(url + "static/../../config.py") as r:
                 out["traversal"] = r.status
             ws = await http.ws_connect(url + "ws")
-            hello = json.loads((await ws.receive(timeout=5)).data)
-            pushes = [json.loads((await ws.receive(timeout=5)).data) for _ in range(15)]
+            hello = json.loads((await ws.receive(timeout=WAIT_S)).data)
+            # Pushes until every stream has shown up in one (each push is bounded).
+            pushes: list[dict[str, Any]] = []
+            while not {n for p in pushes for n in p["rows"]} >= STREAMS:
+                assert len(pushes) < 1000, "a stream never showed up in the pushes"
+                pushes.append(json.loads((await ws.receive(timeout=WAIT_S)).data))
             await ws.close()
             out["hello"], out["pushes"] = hello, pushes
-            await asyncio.sleep(0.5)
-            for name in ("pressure", "sensor.room", "fingertips", "link"):
-                async with http.get(url + "api/csv", params={"stream": name, "minutes": "1"}) as r:
-                    assert r.status == 200 and r.content_type == "text/csv", name
-                    assert "attachment" in r.headers["Content-Disposition"]
-                    out[name] = await r.text()
+
+            async def export() -> bool:
+                for name in ("pressure", "sensor.room", "fingertips", "link"):
+                    params = {"stream": name, "minutes": "1"}
+                    async with http.get(url + "api/csv", params=params) as r:
+                        assert r.status == 200 and r.content_type == "text/csv", name
+                        assert "attachment" in r.headers["Content-Disposition"]
+                        out[name] = await r.text()
+                return _rows(out["pressure"]) > 20 and _rows(out["sensor.room"]) >= 5
+
+            # Export until the history holds enough (> 20 glove frames, 5 sensor reads).
+            end = asyncio.get_running_loop().time() + WAIT_S
+            while not await export():
+                assert asyncio.get_running_loop().time() < end, "the history did not fill"
+                await asyncio.sleep(0.05)  # between polls, not a wait for time to pass
             async with http.get(url + "api/csv", params={"stream": "nope"}) as r:
                 out["unknown"] = (r.status, await r.json())
             async with http.get(url + "api/csv", params={"stream": "link", "minutes": "x"}) as r:
@@ -82,13 +102,13 @@ async def _session(tmp_path: Path) -> dict[str, Any]:
                 (tmp_path / "download.pcapng").write_bytes(await r.read())
     finally:
         d.stop()
-        await asyncio.wait_for(task, 30)
+        await asyncio.wait_for(task, WAIT_S)
     return out
 
 
 def test_human_dashboard_streams_exports_and_serves_the_capture(tmp_path: Path) -> None:
     FakeClient.instances.clear()
-    out = asyncio.run(asyncio.wait_for(_session(tmp_path), 60))
+    out = asyncio.run(asyncio.wait_for(_session(tmp_path), 4 * WAIT_S))
     hello = out["hello"]
     assert hello["side"] == "human" and hello["capture"] is True
     assert set(hello["streams"]) == {"pressure", "fingertips", "sensor.room", "link"}
@@ -96,7 +116,7 @@ def test_human_dashboard_streams_exports_and_serves_the_capture(tmp_path: Path) 
     pushes = out["pushes"]
     assert all(p["type"] == "push" for p in pushes)
     got = {n for p in pushes for n in p["rows"]}
-    assert {"pressure", "fingertips", "sensor.room", "link"} <= got
+    assert got >= STREAMS
     assert pushes[-1]["state"]["status"]["glove_rate_hz"] > 0
 
     pressure = list(csv.DictReader(io.StringIO(out["pressure"])))
