@@ -381,6 +381,11 @@ def h_capture_folder_missing(tmp: Path, c: Config, mp: pytest.MonkeyPatch) -> st
     return "[capture] path"
 
 
+def h_capture_named_pcap(tmp: Path, c: Config, mp: pytest.MonkeyPatch) -> str:
+    c["capture"] = {"path": str(tmp / "session.pcap")}  # several link types: pcapng only
+    return "[capture] path"
+
+
 def h_replay_missing(tmp: Path, c: Config, mp: pytest.MonkeyPatch) -> str:
     c["glove"] = {"kind": "replay", "capture_path": str(tmp / "absent.pcapng")}
     return "[glove] capture_path"
@@ -422,6 +427,7 @@ HUMAN_CASES: list[Spoil] = [
     h_unknown_key,
     h_bind_host_foreign,
     h_capture_folder_missing,
+    h_capture_named_pcap,
     h_replay_missing,
     h_mcap_folder_missing,
     h_zenoh_extra_missing,

@@ -50,6 +50,22 @@ def _vicon_problem(cfg: HumanConfig, file: str) -> Problem | None:
     )
 
 
+def _capture_name_problem(cfg: HumanConfig, file: str) -> Problem | None:
+    """The session capture is written in the format its name says; the daemon
+    refuses a name it cannot honour (``.pcap``: several link types) at start."""
+    if not cfg.capture.path:
+        return None
+    from hrc.human.session_capture import check_capture_path  # noqa: PLC0415
+
+    try:
+        check_capture_path(cfg.capture.path)
+    except ConfigError as exc:
+        return Problem(
+            file, "capture.path", str(exc), "name the session capture FILE.pcapng"
+        )
+    return None
+
+
 def validate_human(
     cfg: HumanConfig, path: str, *, skip: Collection[str] = ()
 ) -> list[Problem]:
@@ -67,7 +83,7 @@ def validate_human(
         if bad is not None:
             out.append(bad)
     out += tap_problems(cfg.taps, path)
-    for extra in (_vicon_problem(cfg, path), dashboard_problem(
+    for extra in (_vicon_problem(cfg, path), _capture_name_problem(cfg, path), dashboard_problem(
         cfg.dashboard.enabled, cfg.dashboard.bind, path
     )):
         if extra is not None:
