@@ -27,7 +27,7 @@ from typing import Any
 
 import aiohttp
 import pytest
-from conftest import require_tool
+from conftest import WAIT_S, require_tool
 from test_robot_capture_replay import frames_of, free_port, write_capture
 
 from hrc.dashboard.config import DashboardConfig
@@ -72,7 +72,7 @@ class Cdp:
         if session:
             msg["sessionId"] = session
         await self.ws.send_str(json.dumps(msg))
-        return await asyncio.wait_for(fut, 15)
+        return await asyncio.wait_for(fut, WAIT_S)
 
     async def evaluate(self, session: str, expr: str) -> Any:
         r = await self.send(
@@ -101,15 +101,16 @@ class Cdp:
         await self.ws.close()
 
 
-async def _until(pred: Any, timeout: float, what: str) -> Any:
+async def _until(pred: Any, what: str, timeout: float = WAIT_S) -> Any:
+    """Poll the async ``pred`` until it returns something truthy; fail after the bound."""
     end = time.monotonic() + timeout
     while True:
         got = await pred()
         if got:
             return got
         if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.1)
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        await asyncio.sleep(0.1)  # between polls (each one a CDP round trip)
 
 
 def _launch(chromium: str, profile: Path) -> subprocess.Popen[bytes]:
@@ -139,7 +140,7 @@ async def _browser_ws(profile: Path, proc: subprocess.Popen[bytes]) -> str:
         assert proc.poll() is None, f"chromium exited with {proc.returncode}"
         return port_file.is_file() and len(port_file.read_text().splitlines()) >= 2
 
-    await _until(ready, 30, "chromium's DevTools port")
+    await _until(ready, "chromium's DevTools port")
     port, path = port_file.read_text().splitlines()[:2]
     return f"ws://127.0.0.1:{port}{path}"
 
@@ -181,7 +182,7 @@ async def _session(tmp_path: Path, chromium: str) -> dict[str, Any]:
     out: dict[str, Any] = {"cap": cap, "daemon": rd}
     try:
         ws_url = await _browser_ws(profile, proc)
-        await asyncio.wait_for(rd.ready.wait(), 60)
+        await asyncio.wait_for(rd.ready.wait(), 2 * WAIT_S)
         assert rd._transport is not None
         robot = rd._transport.get_extra_info("sockname")[:2]
         async with aiohttp.ClientSession() as http:
@@ -206,24 +207,36 @@ async def _session(tmp_path: Path, chromium: str) -> dict[str, Any]:
                     return json.loads(raw) if raw else {}
 
                 first = await _until(
-                    lambda: _ok(state(), lambda s: s.get("conn") == "live"), 20, "the page"
+                    lambda: _ok(state(), lambda s: s.get("conn") == "live"), "the page"
                 )
                 out["before"] = first
                 replay = asyncio.create_task(
                     replay_frames(cap, robot, bind=("127.0.0.1", port), speed=2.0)
                 )
-                out["mid"] = await _until(
+                mid = out["mid"] = await _until(
                     lambda: _ok(state(), lambda s: s["rows"].get("pressure", 0) > 100),
-                    20,
                     "pressure rows",
                 )
                 out["stats"] = await replay
-                out["after"] = await _until(
-                    lambda: _ok(state(), lambda s: s["decisions"] >= 1 and s["n"] >= 2),
-                    20,
-                    "the explanation panel",
+
+                def updated(s: dict[str, Any]) -> bool:
+                    # The panel shows the decision, and the graphs got more since "mid"
+                    # (however far behind a busy machine left the page).
+                    return (
+                        s["decisions"] >= 1
+                        and s["n"] >= 2
+                        and s["pushes"] > mid["pushes"]
+                        and s["rows"]["pressure"] > mid["rows"]["pressure"]
+                    )
+
+                after = out["after"] = await _until(
+                    lambda: _ok(state(), updated), "the explanation panel and more rows"
                 )
-                await asyncio.sleep(0.3)  # a few more pushes: servo and link panels
+                # A few more pushes before the screenshot: the servo and link panels.
+                await _until(
+                    lambda: _ok(state(), lambda s: s["pushes"] >= after["pushes"] + 3),
+                    "3 more pushes",
+                )
                 shot = await cdp.send("Page.captureScreenshot", sid, format="png")
                 out["png"] = base64.b64decode(shot["data"])
                 # The export, as a user does it: pick the stream and click the link.
@@ -244,7 +257,7 @@ async def _session(tmp_path: Path, chromium: str) -> dict[str, Any]:
                     files = [p for p in downloads.glob("*.csv") if p.stat().st_size]
                     return files[0] if done and files else None
 
-                out["csv"] = await _until(downloaded, 20, "the CSV download")
+                out["csv"] = await _until(downloaded, "the CSV download")
                 out["errors"] = cdp.errors()
             finally:
                 await cdp.close()
@@ -255,7 +268,7 @@ async def _session(tmp_path: Path, chromium: str) -> dict[str, Any]:
         except subprocess.TimeoutExpired:
             proc.kill()
         rd.stop()
-        await asyncio.wait_for(daemon, 30)
+        await asyncio.wait_for(daemon, WAIT_S)
     return out
 
 
@@ -266,7 +279,8 @@ async def _ok(aw: Any, pred: Any) -> Any:
 
 def test_dashboard_in_headless_chromium(tmp_path: Path) -> None:
     chromium = require_tool("chromium")
-    out = asyncio.run(asyncio.wait_for(_session(tmp_path, chromium), 150))
+    t_start = time.time()
+    out = asyncio.run(asyncio.wait_for(_session(tmp_path, chromium), 10 * WAIT_S))
     rd: RobotDaemon = out["daemon"]
     png: bytes = out["png"]
     (tmp_path / "dashboard.png").write_bytes(png)
@@ -314,5 +328,6 @@ def test_dashboard_in_headless_chromium(tmp_path: Path) -> None:
         )
         assert float(r["t_glove_s"]) == pytest.approx(f.t_glove_ns / 1e9, abs=1e-4)
         t = float(r["t_unix_s"])
-        assert t >= t_prev and abs(t - time.time()) < 300
+        # Unix time, stamped while this test ran (a second's slack for rounding).
+        assert t >= t_prev and t_start - 1 <= t <= time.time() + 1
         t_prev = t
