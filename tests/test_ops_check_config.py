@@ -386,6 +386,11 @@ def h_capture_named_pcap(tmp: Path, c: Config, mp: pytest.MonkeyPatch) -> str:
     return "[capture] path"
 
 
+def h_glove_capture_unnamed(tmp: Path, c: Config, mp: pytest.MonkeyPatch) -> str:
+    c["glove"] = {"kind": "serial", "port": "/dev/null", "capture_path": str(tmp / "reads.cap")}
+    return "[glove] capture_path"
+
+
 def h_replay_missing(tmp: Path, c: Config, mp: pytest.MonkeyPatch) -> str:
     c["glove"] = {"kind": "replay", "capture_path": str(tmp / "absent.pcapng")}
     return "[glove] capture_path"
@@ -428,6 +433,7 @@ HUMAN_CASES: list[Spoil] = [
     h_bind_host_foreign,
     h_capture_folder_missing,
     h_capture_named_pcap,
+    h_glove_capture_unnamed,
     h_replay_missing,
     h_mcap_folder_missing,
     h_zenoh_extra_missing,

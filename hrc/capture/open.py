@@ -9,8 +9,8 @@ from collections.abc import Collection, Iterator
 from typing import NamedTuple
 
 from hrc.capture._stream import ByteSource, CaptureSource, Warn
-from hrc.capture.pcap import PcapReader, pcap_magic
-from hrc.capture.pcapng import SHB_TYPE_BYTES, PcapngReader
+from hrc.capture.pcap import PcapReader, PcapWriter, pcap_magic
+from hrc.capture.pcapng import SHB_TYPE_BYTES, PcapngReader, PcapngWriter
 from hrc.errors import CaptureError, ConfigError
 
 CaptureReader = PcapReader | PcapngReader
@@ -62,6 +62,17 @@ def format_for_path(path: str | os.PathLike[str], linktypes: Collection[int]) ->
         f"the capture format is named by the extension: .pcapng (or .pcap), not {ext or 'none'}",
         source=name,
     )
+
+
+def open_writer(
+    path: str | os.PathLike[str], linktypes: Collection[int]
+) -> PcapWriter | PcapngWriter:
+    """A writer for ``path`` in the format its name says (:func:`format_for_path`);
+    ``ConfigError`` before the file is created when the name says no format."""
+    kinds = sorted(set(linktypes))
+    if format_for_path(path, kinds) is CaptureFormat.PCAP:
+        return PcapWriter(path, kinds[0])
+    return PcapngWriter(path, kinds)
 
 
 def open_capture(

@@ -26,7 +26,8 @@ from collections.abc import Callable
 
 import serial_asyncio_fast
 
-from hrc.capture import LINKTYPE_USER0, PcapWriter
+from hrc.capture import LINKTYPE_USER0, PcapngWriter, PcapWriter
+from hrc.capture.open import open_writer
 from hrc.glove.config import SerialLinkConfig
 from hrc.glove.framer import GloveFramer
 from hrc.glove.message import START_BYTE, GloveFrame
@@ -72,7 +73,7 @@ class SerialGloveLink(GloveSource):
         self._tick_handle: asyncio.TimerHandle | None = None
         self._stopping = asyncio.Event()
         self._transport: asyncio.Transport | None = None
-        self._writer: PcapWriter | None = None
+        self._writer: PcapWriter | PcapngWriter | None = None
         self._error: BaseException | None = None
         self._running = False
         # Capture stamps: Unix time at creation advanced by the monotonic clock.
@@ -105,7 +106,8 @@ class SerialGloveLink(GloveSource):
         self._running = True
         cfg = self.config
         if cfg.capture_path is not None:
-            self._writer = PcapWriter(cfg.capture_path, LINKTYPE_USER0)
+            # pcap or pcapng, as the name says (a name that says neither is refused)
+            self._writer = open_writer(cfg.capture_path, [LINKTYPE_USER0])
         retry = Reconnect(cfg.backoff_initial_s, cfg.backoff_max_s, cfg.give_up_after_s)
         try:
             while not self._stopping.is_set():

@@ -50,20 +50,31 @@ def _vicon_problem(cfg: HumanConfig, file: str) -> Problem | None:
     )
 
 
-def _capture_name_problem(cfg: HumanConfig, file: str) -> Problem | None:
-    """The session capture is written in the format its name says; the daemon
-    refuses a name it cannot honour (``.pcap``: several link types) at start."""
-    if not cfg.capture.path:
-        return None
-    from hrc.human.session_capture import check_capture_path  # noqa: PLC0415
+def _capture_name_problems(cfg: HumanConfig, file: str) -> list[Problem]:
+    """Captures are written in the format their names say; the daemon refuses a
+    name it cannot honour at start (``.pcap`` holds one link type, and the
+    session capture records several)."""
+    from hrc.capture import LINKTYPE_USER0  # noqa: PLC0415
+    from hrc.capture.open import format_for_path  # noqa: PLC0415
+    from hrc.glove.config import SerialLinkConfig  # noqa: PLC0415
+    from hrc.human.session_capture import SESSION_LINKTYPES  # noqa: PLC0415
 
-    try:
-        check_capture_path(cfg.capture.path)
-    except ConfigError as exc:
-        return Problem(
-            file, "capture.path", str(exc), "name the session capture FILE.pcapng"
+    wanted: list[tuple[str, str, list[int], str]] = []
+    if cfg.capture.path:
+        wanted.append(
+            ("capture.path", cfg.capture.path, list(SESSION_LINKTYPES), "FILE.pcapng")
         )
-    return None
+    if isinstance(cfg.glove, SerialLinkConfig) and cfg.glove.capture_path:
+        wanted.append(
+            ("glove.capture_path", cfg.glove.capture_path, [LINKTYPE_USER0], "FILE.pcap(ng)")
+        )
+    out = []
+    for key, path, kinds, name in wanted:
+        try:
+            format_for_path(path, kinds)
+        except ConfigError as exc:
+            out.append(Problem(file, key, str(exc), f"name it {name}"))
+    return out
 
 
 def validate_human(
@@ -83,7 +94,8 @@ def validate_human(
         if bad is not None:
             out.append(bad)
     out += tap_problems(cfg.taps, path)
-    for extra in (_vicon_problem(cfg, path), _capture_name_problem(cfg, path), dashboard_problem(
+    out += _capture_name_problems(cfg, path)
+    for extra in (_vicon_problem(cfg, path), dashboard_problem(
         cfg.dashboard.enabled, cfg.dashboard.bind, path
     )):
         if extra is not None:
