@@ -10,6 +10,7 @@ from collections.abc import Callable, Coroutine
 from typing import Any
 
 import pytest
+from conftest import WAIT_S
 
 from hrc.errors import TransportError
 from hrc.human.config import NetworkConfig
@@ -23,7 +24,7 @@ def run(fn: Callable[[], Coroutine[Any, Any, None]]) -> Callable[[], None]:
 
     @functools.wraps(fn)
     def wrapper() -> None:
-        asyncio.run(asyncio.wait_for(fn(), 10.0))
+        asyncio.run(asyncio.wait_for(fn(), 2 * WAIT_S))
 
     return wrapper
 
@@ -72,7 +73,7 @@ async def test_status_round_trip() -> None:
     transport, server = await serve()
     try:
         port = transport.get_extra_info("sockname")[1]
-        status = await query_status("127.0.0.1", port, timeout_s=2.0)
+        status = await query_status("127.0.0.1", port, timeout_s=WAIT_S)
     finally:
         transport.close()
     assert status == Status(uptime_s=3.5, counters=COUNTERS)
@@ -84,11 +85,14 @@ async def test_lost_requests_are_resent() -> None:
     transport, server = await serve(drop_first=2)
     try:
         port = transport.get_extra_info("sockname")[1]
-        status = await query_status("localhost", port, timeout_s=2.0, resend_s=0.05)
+        status = await query_status("localhost", port, timeout_s=WAIT_S, resend_s=0.05)
     finally:
         transport.close()
     assert status.uptime_s == 3.5
-    assert server.received == 3
+    # The two lost requests were resent (on a busy machine a resend may also cross
+    # the answer to the third: more than three is fine, each one is answered).
+    assert server.received >= 3
+    assert server.table.counters["rx_status_request"] == server.received - 2
 
 
 @run
@@ -99,7 +103,7 @@ async def test_ipv6() -> None:
         pytest.skip("no IPv6 loopback here")
     try:
         port = transport.get_extra_info("sockname")[1]
-        status = await query_status("::1", port, timeout_s=2.0)
+        status = await query_status("::1", port, timeout_s=WAIT_S)
     finally:
         transport.close()
     assert status.counters == COUNTERS
@@ -108,10 +112,13 @@ async def test_ipv6() -> None:
 class Liar(asyncio.DatagramProtocol):
     """Answers every request with junk, then a non-status CONTROL, never a status."""
 
+    requests = 0
+
     def connection_made(self, transport: Any) -> None:
         self.transport = transport
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.requests += 1
         self.transport.sendto(b"HR\x01\x02 not a datagram", addr)
         self.transport.sendto(encode_control(ControlDatagram(9, 0, Hello("x", ()))), addr)
 
@@ -119,20 +126,23 @@ class Liar(asyncio.DatagramProtocol):
 @run
 async def test_silent_or_lying_server_times_out() -> None:
     loop = asyncio.get_running_loop()
-    transport, _ = await loop.create_datagram_endpoint(Liar, local_addr=("127.0.0.1", 0))
+    transport, liar = await loop.create_datagram_endpoint(Liar, local_addr=("127.0.0.1", 0))
     try:
         port = transport.get_extra_info("sockname")[1]
         t0 = time.monotonic()
         with pytest.raises(TransportError, match=r"no status from 127\.0\.0\.1"):
             await query_status("127.0.0.1", port, timeout_s=0.3, resend_s=0.1)
-        assert 0.25 < time.monotonic() - t0 < 2.0
+        # The junk answers neither ended the wait early ...
+        assert time.monotonic() - t0 >= 0.3 - 1e-3
+        # ... nor extended it: one request, then one per resend_s until the timeout.
+        assert 1 <= liar.requests <= 4
     finally:
         transport.close()
 
 
 @run
 async def test_reply_from_another_peer_is_ignored() -> None:
-    # The request goes to a silent socket; a status from a different port must not count.
+    # The request goes to a quiet socket; a status from a different port must not count.
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     silent.bind(("127.0.0.1", 0))
     other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -140,14 +150,18 @@ async def test_reply_from_another_peer_is_ignored() -> None:
     silent.setblocking(False)
     try:
         port = silent.getsockname()[1]
-        task = asyncio.ensure_future(query_status("127.0.0.1", port, timeout_s=0.4, resend_s=0.1))
+        task = asyncio.ensure_future(query_status("127.0.0.1", port, timeout_s=WAIT_S))
         loop = asyncio.get_running_loop()
-        data, client = await asyncio.wait_for(loop.sock_recvfrom(silent, 2048), 2.0)
+        data, client = await asyncio.wait_for(loop.sock_recvfrom(silent, 2048), WAIT_S)
         assert isinstance(decode_datagram(data), ControlDatagram)
         fake = encode_control(ControlDatagram(7, 0, Status(uptime_s=1.0)))
         other.sendto(fake, client)
-        with pytest.raises(TransportError, match="no status"):
-            await task
+        # Then the real answer, from the asked address: the client takes this one
+        # (had it taken the other peer's, it would have returned before this came).
+        real = encode_control(ControlDatagram(7, 1, Status(uptime_s=2.0)))
+        silent.sendto(real, client)
+        status = await task
+        assert status.uptime_s == 2.0
     finally:
         silent.close()
         other.close()
@@ -159,10 +173,9 @@ async def test_nothing_listening_fails_fast() -> None:
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()  # now nothing listens there: the kernel answers ICMP port unreachable
-    t0 = time.monotonic()
-    with pytest.raises(TransportError):
-        await query_status("127.0.0.1", port, timeout_s=5.0)
-    assert time.monotonic() - t0 < 2.0
+    # It fails on the ICMP error, not at the (hour-long) timeout.
+    with pytest.raises(TransportError, match=f"status request to 127.0.0.1:{port} failed"):
+        await query_status("127.0.0.1", port, timeout_s=3600.0)
 
 
 @run
