@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from conftest import async_wait_until
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -33,8 +34,22 @@ def parse(data: bytes) -> dict[str, str]:
 
 
 def _recv(sock: socket.socket) -> dict[str, str]:
-    sock.settimeout(2.0)
-    return parse(sock.recv(4096))
+    """The next notification, already queued: an AF_UNIX datagram is in the receiver's
+    queue when ``sendto`` returns, so nothing here waits for time to pass."""
+    sock.setblocking(False)
+    try:
+        return parse(sock.recv(4096))
+    except BlockingIOError:
+        raise AssertionError("no notification was sent") from None
+
+
+def _nothing_queued(sock: socket.socket) -> bool:
+    sock.setblocking(False)
+    try:
+        sock.recv(4096)
+    except BlockingIOError:
+        return True
+    return False
 
 
 @pytest.fixture
@@ -136,9 +151,7 @@ def test_tick_feeds_the_watchdog_at_a_third_of_the_timeout(
     assert _recv(sock) == {"STATUS": "servo stalled"}  # no WATCHDOG while unhealthy
     now[0] += 1.0
     n.tick(healthy=False, status=lambda: "servo stalled")
-    sock.settimeout(0.05)
-    with pytest.raises(TimeoutError):
-        sock.recv(4096)
+    assert _nothing_queued(sock)  # still unhealthy, STATUS unchanged: nothing to say
     assert n.counters["watchdog"] == 2
 
 
@@ -148,7 +161,7 @@ def test_keepalive_runs_on_the_event_loop(path_socket: tuple[socket.socket, str]
 
     async def main() -> None:
         task = asyncio.create_task(keepalive(n, lambda: "up"))
-        await asyncio.sleep(0.15)
+        await async_wait_until(lambda: n.counters["watchdog"] >= 3, what="3 WATCHDOG=1")
         task.cancel()
 
     asyncio.run(main())
