@@ -302,7 +302,7 @@ def test_polled_reads_at_rate_hz() -> None:
     elapsed = asyncio.run(asyncio.wait_for(main(), 60))
     # Paced, not a busy loop: read k is due k periods after the first (deadlines
     # only ever move later), so n reads take at least n - 1 periods.
-    assert elapsed >= (n - 1) / rate_hz
+    assert elapsed >= (n - 1) / rate_hz - 1e-3  # (1 ms: timer resolution)
     assert got == [(float(i),) for i in range(1, len(got) + 1)]  # one sample per read
 
 
