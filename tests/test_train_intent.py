@@ -15,6 +15,11 @@ from hrc.learn.history import EpochRecord  # noqa: E402
 from hrc.robot.intent.features import N_FEATURES  # noqa: E402
 from hrc.robot.intent.model_spec import THESIS_LAYERS  # noqa: E402
 from hrc.robot.intent.numpy_lstm import NumpyLstm  # noqa: E402
+from hrc.train.determinism import (  # noqa: E402
+    DEFAULT_THREADS,
+    reproducibility_note,
+    seeded,
+)
 from hrc.train.intent import (  # noqa: E402
     THESIS_PARAMS_KERAS,
     TrainConfig,
@@ -164,6 +169,98 @@ def test_training_learns_and_is_deterministic():
     assert torch.get_num_threads() >= 1  # restored, not left at the config's value by force
 
 
+def _same_weights(a, b) -> bool:
+    return all(
+        np.array_equal(la.w, lb.w) and np.array_equal(la.r, lb.r) and np.array_equal(la.b, lb.b)
+        for la, lb in zip(a.weights.layers, b.weights.layers, strict=True)
+    ) and np.array_equal(a.weights.dense_w, b.weights.dense_w)
+
+
+def test_training_does_not_depend_on_the_order_of_the_demonstrations():
+    data = _toy(8, 2)
+    groups = [f"g{k}" for k in range(8)]
+    # Dropout on, so the seeded masks are part of what must repeat.
+    cfg = TrainConfig.small(sizes=(8,), dropouts=(0.2,), epochs=3, tbptt_steps=20)
+    a = train_intent(data, ("stand", "wave", "grab"), groups, cfg)
+    perm = [5, 2, 7, 0, 3, 6, 1, 4]
+    b = train_intent(
+        [data[i] for i in perm], ("stand", "wave", "grab"), [groups[i] for i in perm], cfg
+    )
+    assert _same_weights(a, b)
+    assert np.array_equal(a.mean, b.mean) and np.array_equal(a.std, b.std)
+    assert [e.train_loss for e in a.history.epochs] == [e.train_loss for e in b.history.epochs]
+    assert {groups[i] for i in a.val_indices} == {groups[perm[i]] for i in b.val_indices}
+
+
+def test_seeded_setup_restores_torch_and_leaves_the_callers_rng_alone():
+    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    with seeded(5, threads=1):
+        assert torch.get_num_threads() == 1
+        assert torch.are_deterministic_algorithms_enabled()
+        assert torch.get_default_dtype() == torch.float32
+        inside = torch.rand(3)
+    assert torch.equal(torch.rand(3), expected)  # the caller's stream went on untouched
+    with seeded(5):
+        assert torch.get_num_threads() == DEFAULT_THREADS == 1
+        assert torch.equal(torch.rand(3), inside)  # the seed alone decides
+    assert torch.get_num_threads() == threads
+    assert torch.are_deterministic_algorithms_enabled() == deterministic
+    with pytest.raises(ValueError), seeded(0, threads=0):
+        pass
+    assert reproducibility_note(1) is None
+    note = reproducibility_note(2)
+    assert note is not None and "not bit-identical" in note
+
+
+def test_learning_rate_decays_after_epochs_without_improvement():
+    data = _toy(8, 1)
+    groups = [f"g{k}" for k in range(8)]
+    cfg = TrainConfig.small(
+        sizes=(8,), dropouts=(0.0,), epochs=40, patience=6, lr=0.05, lr_patience=2
+    )
+    h = train_intent(data, ("a", "b", "c"), groups, cfg).history
+    expected, best, since = 0.05, float("inf"), 0
+    for e in h.epochs:  # the rule, epoch by epoch: halve after every 2 without a better loss
+        assert e.lr == expected, e
+        assert e.val_loss is not None
+        if e.val_loss < best:
+            best, since = e.val_loss, 0
+        else:
+            since += 1
+            if since % 2 == 0:
+                expected *= 0.5
+    assert min(e.lr for e in h.epochs) < 0.05  # it did decay
+    flat = train_intent(
+        data,
+        ("a", "b", "c"),
+        groups,
+        TrainConfig.small(sizes=(8,), dropouts=(0.0,), epochs=10, lr=0.05, lr_decay=1.0),
+    ).history
+    assert {e.lr for e in flat.epochs} == {0.05}
+
+
+def test_without_validation_the_training_loss_is_monitored():
+    data = _toy(6, 3)
+    # Dropout and a constant, high rate: the training loss stops improving soon.
+    cfg = TrainConfig.small(
+        sizes=(8,),
+        dropouts=(0.3,),
+        epochs=200,
+        patience=2,
+        lr=0.05,
+        lr_decay=1.0,
+        val_fraction=0.0,
+    )
+    t = train_intent(data, ("a", "b", "c"), [f"g{k}" for k in range(6)], cfg)
+    h = t.history
+    assert t.val_indices == () and all(e.val_loss is None for e in h.epochs)
+    assert h.stopped_early and len(h.epochs) - h.best_epoch == 2
+    assert h.best_epoch == min(h.epochs, key=lambda e: e.train_loss).epoch
+
+
 def test_early_stopping_keeps_the_best_epoch():
     data = _toy(8, 1)
     cfg = TrainConfig.small(sizes=(8,), dropouts=(0.0,), epochs=200, patience=2, lr=0.05)
@@ -189,6 +286,10 @@ def test_bad_config_and_data_are_config_errors():
         {"epochs": 0},
         {"device": "tpu"},
         {"threshold": 1.0},
+        {"lr_decay": 0.0},
+        {"lr_decay": 1.5},
+        {"lr_patience": 0},
+        {"threads": 0},
     ):
         with pytest.raises(ConfigError):
             TrainConfig(**kw)

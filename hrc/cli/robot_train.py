@@ -39,6 +39,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from hrc.learn.demo_sequences import load_sequences  # noqa: PLC0415
     from hrc.learn.sequences import classes_from_labels, encode_labels  # noqa: PLC0415
     from hrc.robot.intent.model_spec import max_pressure_of  # noqa: PLC0415
+    from hrc.train.determinism import reproducibility_note  # noqa: PLC0415
     from hrc.train.export import export_intent  # noqa: PLC0415
     from hrc.train.intent import TrainConfig, train_intent  # noqa: PLC0415
     from hrc.train.progress import ProgressBar  # noqa: PLC0415
@@ -57,6 +58,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             "val_fraction": args.val_fraction,
             "threads": args.threads,
             "threshold": args.threshold,
+            "lr_decay": args.lr_decay,
+            "lr_patience": args.lr_patience,
         }.items()
         if v is not None
     }
@@ -66,6 +69,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if "sizes" in overrides and "dropouts" not in overrides:
             overrides["dropouts"] = None  # the thesis' 0.2 then 0.3 for the new depth
         cfg = TrainConfig(**overrides)
+    note = reproducibility_note(cfg.threads)
+    if note is not None:
+        print(f"note: {note}", file=sys.stderr)
     seqs, groups = load_sequences(args.demos, args.max_gap_ms / 1e3)
     classes = classes_from_labels(s.labels for s in seqs)
     data = [(s.features, encode_labels(s.labels, classes, source=s.name)) for s in seqs]
@@ -200,11 +206,19 @@ def register(sub: Any, bench: Any) -> None:
     t.add_argument("--epochs", type=int)
     t.add_argument("--patience", type=int, help="epochs without a better validation loss")
     t.add_argument("--lr", type=float, help="Adam learning rate")
+    t.add_argument(
+        "--lr-decay", type=float, help="learning-rate factor on a plateau (default 0.5; 1: off)"
+    )
+    t.add_argument("--lr-patience", type=int, help="epochs without improvement before a decay")
     t.add_argument("--batch-size", type=int, help="sequences per update")
     t.add_argument("--tbptt", type=int, help="truncated-BPTT window in frames (0: whole)")
     t.add_argument("--seed", type=int)
     t.add_argument("--val-fraction", type=float, help="share of demonstrations held out")
-    t.add_argument("--threads", type=int, help="torch threads (default 2)")
+    t.add_argument(
+        "--threads",
+        type=int,
+        help="torch threads (default 1, bit-reproducible; other counts repeat only for themselves)",
+    )
     t.add_argument("--threshold", type=float, help="default trigger threshold stored in the model")
     t.add_argument(
         "--max-gap-ms",

@@ -32,6 +32,8 @@ class EpochRecord:
     train_accuracy: float
     val_accuracy: float | None
     seconds: float
+    #: The learning rate of the epoch's updates (absent in older files).
+    lr: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,8 +11,11 @@
   one demonstration are too alike for a frame split to measure anything.
 * Early stopping on the validation loss, keeping the best epoch's weights.
 * Normalisation (mean/std per feature) from the training frames only.
-* Deterministic for a fixed seed and thread count: ``torch.manual_seed``,
-  ``torch.use_deterministic_algorithms``, a seeded shuffle per epoch.
+* The learning rate halves (``lr_decay``) after ``lr_patience`` epochs without
+  a better monitored loss, so a run ends converged rather than wherever the
+  last noisy step left it.
+* Deterministic for a fixed seed and thread count (``hrc.train.determinism``):
+  seeded init and dropout, deterministic algorithms, a seeded shuffle per epoch.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from hrc.learn.sequences import normalisation, normalise
 from hrc.robot.intent.features import N_FEATURES
 from hrc.robot.intent.model_spec import THESIS_LAYERS
 from hrc.robot.intent.numpy_lstm import StackWeights
+from hrc.train.determinism import DEFAULT_THREADS, seeded
 from hrc.train.net import IntentNet, to_stack_weights
 from hrc.train.progress import ProgressBar
 
@@ -67,8 +71,12 @@ class TrainConfig:
     val_fraction: float = 0.2
     grad_clip: float = 1.0
     device: str = "cpu"
-    threads: int = 2
+    #: Torch threads; results are bit-identical only for the same count.
+    threads: int = DEFAULT_THREADS
     threshold: float = 0.9
+    #: Learning-rate factor after ``lr_patience`` epochs without improvement (1: constant).
+    lr_decay: float = 0.5
+    lr_patience: int = 3
 
     def __post_init__(self) -> None:
         if not self.sizes or any(h <= 0 for h in self.sizes):
@@ -85,6 +93,8 @@ class TrainConfig:
             ("tbptt_steps", self.tbptt_steps >= 0),
             ("val_fraction", 0 <= self.val_fraction < 1),
             ("grad_clip", math.isfinite(self.grad_clip) and self.grad_clip > 0),
+            ("lr_decay", 0 < self.lr_decay <= 1),
+            ("lr_patience", self.lr_patience >= 1),
             ("threads", self.threads >= 1),
             ("threshold", 0 < self.threshold < 1),
             # CPU only: the models are small, and one device keeps runs reproducible.
@@ -199,7 +209,9 @@ def train_intent(
     """Train on ``(raw features (T, 21), class indices (T,))`` per sequence.
 
     ``groups`` names the demonstration of each sequence (the validation split
-    keeps whole demonstrations apart). Raises ``ConfigError`` for unusable input.
+    keeps whole demonstrations apart); the result does not depend on the order
+    of the demonstrations, only on their names and contents. Raises
+    ``ConfigError`` for unusable input.
     """
     cfg = config if config is not None else TrainConfig()
     classes = tuple(classes)
@@ -213,31 +225,26 @@ def train_intent(
         if y.min() < 0 or y.max() >= len(classes):
             raise ConfigError(f"sequence {k}: label index outside 0..{len(classes) - 1}")
     train_idx, val_idx = split_groups(groups, cfg.val_fraction, cfg.seed)
+    # By demonstration name (stable: a demo's pieces keep their order), so the order
+    # the demonstrations were given in changes neither the normalisation nor the shuffle.
+    train_idx.sort(key=lambda i: groups[i])
+    val_idx.sort(key=lambda i: groups[i])
     mean, std = normalisation([sequences[i][0] for i in train_idx])
     xs = [normalise(sequences[i][0], mean, std) for i in train_idx]
     ys = [sequences[i][1].astype(np.int64) for i in train_idx]
     vxs = [normalise(sequences[i][0], mean, std) for i in val_idx]
     vys = [sequences[i][1].astype(np.int64) for i in val_idx]
 
-    threads_before = torch.get_num_threads()
-    deterministic_before = torch.are_deterministic_algorithms_enabled()
-    torch.set_num_threads(cfg.threads)
-    torch.use_deterministic_algorithms(True)
-    try:
-        torch.manual_seed(cfg.seed)
+    with seeded(cfg.seed, cfg.threads):
         net = IntentNet(N_FEATURES, cfg.sizes, cfg.layer_dropouts, len(classes))
-        history, best_state, stopped = _fit(net, (xs, ys), (vxs, vys), cfg, progress)
-        net.load_state_dict(best_state)
+        fit = _fit(net, (xs, ys), (vxs, vys), cfg, progress)
+        net.load_state_dict(fit.best_state)
         net.eval()
-    finally:
-        torch.set_num_threads(threads_before)
-        torch.use_deterministic_algorithms(deterministic_before)
     weights = to_stack_weights(net)
-    best = min(history, key=lambda e: e.val_loss if e.val_loss is not None else -e.epoch)
     hist = TrainingHistory(
-        epochs=tuple(history),
-        best_epoch=best.epoch,
-        stopped_early=stopped,
+        epochs=tuple(fit.history),
+        best_epoch=fit.best_epoch,
+        stopped_early=fit.stopped_early,
         classes=classes,
         layers=cfg.sizes,
         n_params_keras=weights.n_params(),
@@ -249,19 +256,34 @@ def train_intent(
     return TrainedIntent(weights, classes, mean, std, hist, cfg, net, tuple(val_idx))
 
 
+@dataclass(eq=False)
+class _Fit:
+    history: list[EpochRecord]
+    best_state: dict[str, torch.Tensor]
+    best_epoch: int
+    stopped_early: bool
+
+
 def _fit(
     net: IntentNet,
     train: tuple[list[FloatArray], list[IntArray]],
     val: tuple[list[FloatArray], list[IntArray]],
     cfg: TrainConfig,
     progress: ProgressBar | None,
-) -> tuple[list[EpochRecord], dict[str, torch.Tensor], bool]:
-    """The epochs; the history, the best epoch's weights and whether it stopped early."""
+) -> _Fit:
+    """The epochs: the history, the best epoch and its weights, whether it stopped early.
+
+    The monitored loss is the validation loss, or the training loss without
+    validation demonstrations; it drives the best epoch, the learning-rate decay
+    and early stopping.
+    """
     (xs, ys), (vxs, vys) = train, val
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    lr = cfg.lr
     rng = np.random.default_rng(cfg.seed)
     history: list[EpochRecord] = []
-    best_loss, best_state, since_best = math.inf, copy.deepcopy(net.state_dict()), 0
+    # Epoch 0 (the initial weights) is kept only if no epoch gives a finite loss.
+    best_loss, best_state, best_epoch, since_best = math.inf, copy.deepcopy(net.state_dict()), 0, 0
     net.train()
     for epoch in range(1, cfg.epochs + 1):
         t0 = time.perf_counter()
@@ -301,17 +323,22 @@ def _fit(
             train_accuracy=correct / frames,
             val_accuracy=val_acc,
             seconds=time.perf_counter() - t0,
+            lr=lr,
         )
         history.append(record)
-        # Without validation data the last epoch is the one kept.
-        score = val_loss if val_loss is not None else -float(epoch)
+        score = val_loss if val_loss is not None else record.train_loss
         improved = score < best_loss
         if improved:
-            best_loss, best_state, since_best = score, copy.deepcopy(net.state_dict()), 0
+            best_loss, best_state, best_epoch = score, copy.deepcopy(net.state_dict()), epoch
+            since_best = 0
         else:
             since_best += 1
+            if since_best % cfg.lr_patience == 0 and cfg.lr_decay < 1:
+                lr *= cfg.lr_decay
+                for group in opt.param_groups:
+                    group["lr"] = lr
         if progress is not None:
             progress.end_epoch(record, best=improved)
         if since_best >= cfg.patience:
-            return history, best_state, True
-    return history, best_state, False
+            return _Fit(history, best_state, best_epoch, True)
+    return _Fit(history, best_state, best_epoch, False)
