@@ -1,12 +1,11 @@
-"""End to end on 2 cores: train a small model on synthetic demonstrations, export it,
-evaluate it on held-out ones under the daemon's decision policy; the issue's goals hold.
-Then the same through the CLI on hrc.demos folders."""
+"""End to end on one core: train a small model to convergence on synthetic demonstrations,
+export it, evaluate it on held-out ones under the daemon's decision policy; the issue's goals
+hold with margins. Then the same through the CLI on hrc.demos folders."""
 
 from __future__ import annotations
 
 import io
 import json
-import time
 
 import pytest
 
@@ -15,39 +14,56 @@ torch = pytest.importorskip("torch")
 from intent_synth import demos  # noqa: E402
 
 from hrc.learn.evaluate import evaluate, write_report  # noqa: E402
+from hrc.learn.metrics import GOAL_FRAME_ACCURACY, GOAL_MEDIAN_LATENCY_S  # noqa: E402
 from hrc.learn.sequences import classes_from_labels, encode_labels  # noqa: E402
+from hrc.robot.intent.decision import DecisionConfig  # noqa: E402
 from hrc.train.export import export_intent  # noqa: E402
 from hrc.train.intent import TrainConfig, train_intent  # noqa: E402
 from hrc.train.progress import ProgressBar  # noqa: E402
 
 
+@pytest.mark.slow
 def test_small_model_meets_the_goals_on_held_out_demonstrations(tmp_path):
-    t0 = time.perf_counter()
-    train = demos(5, seed=1)  # 5 waves, 5 grabs, 5 stands
-    held_out = demos(3, seed=2)  # other people, other gestures
+    # A fixed synthetic set, trained to convergence (the training loss's plateaus
+    # halve the learning rate; 40 epochs at most); held out: other people, other
+    # gestures (other seeds). Measured over init seeds, thread counts and CPU code
+    # paths (docs/training.md, Reproducibility): frame accuracy 0.980-0.983, median
+    # latency 216-225 ms, the wrong gesture never held above 0.57, a gesture during
+    # stand never above 0.05.
+    train = demos(10, seed=1)  # 10 waves, 10 grabs, 10 stands
+    held_out = demos(5, seed=2)
     classes = classes_from_labels(s.labels for s in train)
     data = [(s.features, encode_labels(s.labels, classes)) for s in train]
     bar = io.StringIO()
-    cfg = TrainConfig.small(epochs=30)
+    cfg = TrainConfig.small(epochs=40, val_fraction=0.0)
     trained = train_intent(
         data, classes, [s.name for s in train], cfg, progress=ProgressBar(cfg.epochs, bar)
     )
-    assert bar.getvalue().count("\n") == len(trained.history.epochs)
+    h = trained.history
+    assert bar.getvalue().count("\n") == len(h.epochs)
+    # Trained into a plateau: the rate was halved (measured: 3 to 6 times).
+    assert min(e.lr for e in h.epochs if e.lr is not None) < cfg.lr, h.epochs
     path = tmp_path / "intent.onnx"
     exp = export_intent(trained, path, held_out=[s.features for s in held_out])
     assert exp.max_abs_diff <= 1e-5
-    report = evaluate(path, held_out)
+    report = evaluate(path, held_out)  # the model's threshold, 0.9
     files = write_report(report, tmp_path / "report")
     assert files[0].name == "report.md"
     goals = {g.name: g for g in report.goals}
-    assert report.frame_accuracy >= 0.97, goals
+    assert all(g.passed for g in report.goals), goals
+    assert report.frame_accuracy >= GOAL_FRAME_ACCURACY, goals
+    assert len(report.gestures) == 10
     assert all(e.detected for e in report.gestures), report.gestures
-    assert len(report.gestures) == 6
     assert report.false_triggers() == []
-    assert goals["median detection latency (s)"].value < 0.3
-    assert all(g.passed for g in report.goals)
+    assert goals["median detection latency (s)"].value < GOAL_MEDIAN_LATENCY_S
     assert report.history is not None and report.history.best_epoch >= 1
-    assert time.perf_counter() - t0 < 60
+    # Margins in probability, under the daemon's own policy: the right gesture is
+    # held above 0.97, the wrong one (and any gesture during stand) never above 0.75.
+    strict = evaluate(path, held_out, DecisionConfig(threshold=0.97, classes=classes))
+    assert all(e.detected for e in strict.gestures), strict.gestures
+    loose = evaluate(path, held_out, DecisionConfig(threshold=0.75, classes=classes))
+    assert [t for t in loose.triggers if t.kind in ("wrong", "false")] == [], loose.triggers
+    assert all(e.detected for e in loose.gestures), loose.gestures
 
 
 def test_cli_train_and_eval_on_demo_folders(tmp_path, capsys):
@@ -68,10 +84,13 @@ def test_cli_train_and_eval_on_demo_folders(tmp_path, capsys):
             "8",
             "--val-fraction",
             "0.34",
+            "--threads",
+            "2",
         ]
     )
     out, err = capsys.readouterr()
     assert rc == 0, err
+    assert "not bit-identical" in err  # a thread count other than 1 says what it costs
     summary = json.loads(out)
     assert summary["classes"] == ["stand", "wave", "grab"]
     assert summary["params_keras"] == 10_099 and summary["params_torch"] == 10_291
