@@ -207,7 +207,9 @@ def register(sub: Any, bench: Any) -> None:
     t.add_argument("--patience", type=int, help="epochs without a better validation loss")
     t.add_argument("--lr", type=float, help="Adam learning rate")
     t.add_argument(
-        "--lr-decay", type=float, help="learning-rate factor on a plateau (default 0.5; 1: off)"
+        "--lr-decay",
+        type=float,
+        help="learning-rate factor on a plateau (1: off; default 1, with --small 0.5)",
     )
     t.add_argument("--lr-patience", type=int, help="epochs without improvement before a decay")
     t.add_argument("--batch-size", type=int, help="sequences per update")

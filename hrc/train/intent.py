@@ -11,9 +11,9 @@
   one demonstration are too alike for a frame split to measure anything.
 * Early stopping on the validation loss, keeping the best epoch's weights.
 * Normalisation (mean/std per feature) from the training frames only.
-* The learning rate halves (``lr_decay``) after ``lr_patience`` epochs without
-  a better monitored loss, so a run ends converged rather than wherever the
-  last noisy step left it.
+* The learning rate can be multiplied by ``lr_decay`` after ``lr_patience``
+  epochs without a better monitored loss (``TrainConfig.small``: halved), so a
+  run ends converged rather than wherever the last noisy step left it.
 * Deterministic for a fixed seed and thread count (``hrc.train.determinism``):
   seeded init and dropout, deterministic algorithms, a seeded shuffle per epoch.
 """
@@ -75,7 +75,9 @@ class TrainConfig:
     threads: int = DEFAULT_THREADS
     threshold: float = 0.9
     #: Learning-rate factor after ``lr_patience`` epochs without improvement (1: constant).
-    lr_decay: float = 0.5
+    #: Constant for the thesis model, as the thesis trained it: converged (0.5), it
+    #: detected gestures later (median 306 ms against 236 ms; docs/training.md).
+    lr_decay: float = 1.0
     lr_patience: int = 3
 
     def __post_init__(self) -> None:
@@ -119,6 +121,9 @@ class TrainConfig:
             "patience": 8,
             "batch_size": 4,
             "tbptt_steps": 128,
+            # At lr 1e-2 the last steps are noisy: without the decay the result
+            # depended on the last bits of the arithmetic (docs/training.md).
+            "lr_decay": 0.5,
         }
         base.update(overrides)
         return cls(**base)
