@@ -103,6 +103,7 @@ def test_bench_framing_runs_and_beats_the_baseline(tmp_path: Path) -> None:
     assert data["benchmark"] == "glove-framing" and len(data["rows"]) == len(rows)
 
 
+@pytest.mark.slow
 def test_demo_end_to_end_pty_glove_sim_hand_daemon_udp() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "hrc.cli.human", "demo", "--seconds", "2", "--every", "50"],

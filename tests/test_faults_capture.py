@@ -22,6 +22,7 @@ async def _full_disk() -> dict[str, Any]:
         return {"failed": hd.capture.failed, "status": hd.status_counters()}
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux)")
 def test_disk_full_stops_the_capture_not_the_daemon() -> None:
     r = asyncio.run(asyncio.wait_for(_full_disk(), 90))

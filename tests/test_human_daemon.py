@@ -126,6 +126,7 @@ async def stop(d: HumanDaemon, task: asyncio.Task[None]) -> None:
     await asyncio.wait_for(task, TIMEOUT)
 
 
+@pytest.mark.slow
 def test_end_to_end_frames_carry_the_emulated_glove_and_hand(tmp_path: Path) -> None:
     port = free_port()
     # A long lease: on a slow machine the frames below may take a while to come.
@@ -275,6 +276,7 @@ def test_ping_and_status(tmp_path: Path) -> None:
     assert "send_latency_p99_us" in c
 
 
+@pytest.mark.slow
 def test_capture_then_replay_gives_identical_frames(tmp_path: Path) -> None:
     port = free_port()
     cap = tmp_path / "session.pcapng"

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
 from conftest import async_wait_until, free_port
 
 from hrc.glove.emulator import GloveEmulator
@@ -40,6 +41,7 @@ class Robot(asyncio.DatagramProtocol):
             self.frames.append((time.monotonic(), d))
 
 
+@pytest.mark.slow
 def test_unplug_replug_frames_stop_and_resume_with_resync(tmp_path: Path) -> None:
     link = tmp_path / "hrc-glove"
     port = free_port()

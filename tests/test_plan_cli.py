@@ -36,6 +36,7 @@ def test_bad_task_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert "task.json" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_build_task_small(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "t"
     assert main(["build-task", "handover", "--out", str(out), "--demos", "6", "--epochs", "5",

@@ -49,6 +49,7 @@ async def _record(tmp: Path, seconds: float) -> DemoRecorder:
     return rec
 
 
+@pytest.mark.slow
 def test_records_frames_and_joints_on_one_clock(tmp_path: Path) -> None:
     rec = asyncio.run(asyncio.wait_for(_record(tmp_path, 3.0), 60))
     demo = rec.demo  # type: ignore[attr-defined]

@@ -84,6 +84,7 @@ def test_unknown_actions_in_demos_are_config_errors(tmp_path: Path) -> None:
         load_haptic_data([tmp_path], ("grab", "lift"))
 
 
+@pytest.mark.slow
 def test_build_a_small_task_and_plan_with_it(tmp_path: Path) -> None:
     built = build_task("handover", tmp_path / "task", demos=12, seed=4, epochs=30)
     assert built["promp_occurrences"]["lift"] == 12

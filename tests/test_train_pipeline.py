@@ -66,6 +66,7 @@ def test_small_model_meets_the_goals_on_held_out_demonstrations(tmp_path):
     assert all(e.detected for e in loose.gestures), loose.gestures
 
 
+@pytest.mark.slow
 def test_cli_train_and_eval_on_demo_folders(tmp_path, capsys):
     synth = pytest.importorskip("hrc.demos.synth")
     from hrc.cli.robot import main  # noqa: PLC0415
