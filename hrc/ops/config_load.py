@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Final, TypeVar
 
@@ -115,4 +115,20 @@ def load_collecting(
     return None, problems
 
 
-__all__ = ["MAX_PROBLEMS", "load_collecting", "problem", "prune"]
+
+
+def apply_overrides(
+    cfg: T, adjust: Callable[[T], T] | None, path: str, reference: str
+) -> tuple[T, Problem | None]:
+    """``run``'s command-line overrides on ``cfg``; a refused override is a problem
+    of the command line, not of the file."""
+    if adjust is None:
+        return cfg, None
+    try:
+        return adjust(cfg), None
+    except (ConfigError, ValueError) as exc:
+        err = exc if isinstance(exc, ConfigError) else ConfigError(str(exc))
+        return cfg, problem(err, f"{path} (command line)", reference)
+
+
+__all__ = ["MAX_PROBLEMS", "apply_overrides", "load_collecting", "problem", "prune"]

@@ -15,7 +15,7 @@ from typing import Final
 from hrc.errors import ConfigError
 from hrc.human.config import HumanConfig, path_fields, resolve_human_config
 from hrc.mocap.config import ViconMocapConfig
-from hrc.ops.config_load import load_collecting, problem
+from hrc.ops.config_load import apply_overrides, load_collecting
 from hrc.ops.problems import Problem, from_error
 from hrc.ops.startup_checks import (
     address_problem,
@@ -125,15 +125,11 @@ def check_human_file(
                 problems.append(bad)
                 continue
         problems.append(from_error(e, path, e.key, _REPLAY_FIX))
-    if adjust is not None:
-        try:
-            cfg = adjust(cfg)
-        except (ConfigError, ValueError) as exc:
-            err = exc if isinstance(exc, ConfigError) else ConfigError(str(exc))
-            problems.append(problem(err, f"{path} (command line)", REFERENCE))
-            return cfg, problems
+    effective, refused = apply_overrides(cfg, adjust, path, REFERENCE)
+    if refused is not None:
+        return effective, [*problems, refused]
     skip = {p.key for p in problems}
-    return cfg, problems + validate_human(cfg, path, skip=skip)
+    return effective, problems + validate_human(effective, path, skip=skip)
 
 
 __all__ = ["REFERENCE", "check_human_file", "validate_human"]

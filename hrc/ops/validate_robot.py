@@ -14,7 +14,7 @@ from collections.abc import Callable, Collection
 from typing import Final
 
 from hrc.errors import ConfigError
-from hrc.ops.config_load import load_collecting, problem
+from hrc.ops.config_load import apply_overrides, load_collecting
 from hrc.ops.problems import Problem, from_error
 from hrc.ops.startup_checks import (
     address_problem,
@@ -140,15 +140,11 @@ def check_robot_file(
     found: list[ConfigError] = []
     cfg = resolve_robot_config(cfg, path, found)
     problems += [from_error(e, path, e.key, _missing_fix(e.key)) for e in found]
-    if adjust is not None:
-        try:
-            cfg = adjust(cfg)
-        except (ConfigError, ValueError) as exc:
-            err = exc if isinstance(exc, ConfigError) else ConfigError(str(exc))
-            problems.append(problem(err, f"{path} (command line)", REFERENCE))
-            return cfg, problems
+    effective, refused = apply_overrides(cfg, adjust, path, REFERENCE)
+    if refused is not None:
+        return effective, [*problems, refused]
     skip = {p.key for p in problems}
-    return cfg, problems + validate_robot(cfg, path, skip=skip)
+    return effective, problems + validate_robot(effective, path, skip=skip)
 
 
 __all__ = ["REFERENCE", "check_robot_file", "validate_robot"]
