@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from test_settings import for_hint
 
@@ -416,6 +416,9 @@ def test_main(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 @settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(raw=for_hint(HumanConfig))
+# Found by this property on CI: Path.expanduser raised RuntimeError for ~0.
+@example(raw={"glove": {"capture_path": "~0", "kind": "replay"}, "mocap": {"kind": "sim"}})
+@example(raw={"capture": {"path": "~no-such-user-hrc/session.pcapng"}})
 def test_arbitrary_config_files_raise_only_config_error(tmp_path: Path, raw: Any) -> None:
     if not isinstance(raw, dict):
         raw = {"value": raw}

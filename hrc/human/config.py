@@ -248,7 +248,8 @@ def _resolve_paths(
 
 
 def _check_path(value: str, reads: bool, base: Path, source: str, key: str) -> str:
-    p = Path(value).expanduser()
+    # os.path's expanduser leaves ~nosuchuser as it is; Path's raises RuntimeError.
+    p = Path(os.path.expanduser(value))
     if not p.is_absolute():
         p = base / p
     if reads:

@@ -8,6 +8,7 @@ commands call them before anything starts.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import Final
@@ -119,7 +120,7 @@ def check_human_file(
     cfg = resolve_human_config(cfg, path, found)
     for e in found:
         if e.key in written:  # a file to write: say why it cannot be, and how to fix it
-            target = Path(path).resolve().parent / Path(written[e.key]).expanduser()
+            target = Path(path).resolve().parent / Path(os.path.expanduser(written[e.key]))
             bad = writable_problem(str(target), path, e.key)
             if bad is not None:
                 problems.append(bad)
