@@ -130,7 +130,13 @@ def samples_dir() -> Path:
 _PHASES = [Phase.explicit, Phase.reuse, Phase.generate, Phase.target, Phase.shrink]
 settings.register_profile("default", max_examples=150, deadline=None, phases=_PHASES)
 settings.register_profile("thorough", max_examples=5000, deadline=None, phases=_PHASES)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+# Under CI=true the same examples every run: a run passes or fails on the code, never
+# on the draw. Local runs keep drawing new examples (and `hrc-robot fuzz` and the
+# thorough profile search further); what they find is pinned with @example.
+settings.register_profile(
+    "ci", max_examples=150, deadline=None, phases=_PHASES, derandomize=True, database=None
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if IN_CI else "default"))
 
 
 @pytest.fixture
