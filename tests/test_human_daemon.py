@@ -257,8 +257,10 @@ def test_ping_and_status(tmp_path: Path) -> None:
         # The rates are over the last second: ask until both sources show in them
         # (on a busy machine one answer may fall in a gap).
         for _ in range(100):
-            status = await query_status("127.0.0.1", port, timeout_s=5.0)
+            # Counted before the request: each of these FRAMEs was sent, and so
+            # counted, before the daemon made its answer.
             got = len(sub.frames)
+            status = await query_status("127.0.0.1", port, timeout_s=5.0)
             if status.counters["glove_rate_hz"] > 0 and status.counters["mocap_rate_hz"] > 0:
                 break
         await stop(d, task)
