@@ -88,6 +88,18 @@ def udp_bound(port: int, host: str = "127.0.0.1") -> bool:
     return False
 
 
+async def stdout_lines(capsys: pytest.CaptureFixture[str], n: int) -> list[str]:
+    """Wait (bounded) until the code under test has printed ``n`` lines; all of them."""
+    lines: list[str] = []
+
+    def enough() -> bool:
+        lines.extend(capsys.readouterr().out.splitlines())
+        return len(lines) >= n
+
+    await async_wait_until(enough, what=f"{n} lines on stdout")
+    return lines
+
+
 _HANDED_OUT: set[int] = set()
 
 

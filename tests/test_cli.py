@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import subprocess
@@ -9,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import free_port
+from conftest import async_wait_until, free_port, stdout_lines, udp_bound
 
 from hrc.bench import framing
 from hrc.capture import LINKTYPE_RAW, LINKTYPE_USER0, PcapWriter
@@ -124,15 +125,18 @@ def test_listen_prints_datagrams(capsys: pytest.CaptureFixture[str]) -> None:
     port = free_port()
     frame = FrameDatagram(3, 9, 1, 2, 3, 4, 5, (5, 4, 3, 2, 1))
 
-    async def scenario() -> None:
-        task = asyncio.create_task(robot._listen("127.0.0.1", port, 1.0))
-        await asyncio.sleep(0.2)
+    async def scenario() -> list[str]:
+        task = asyncio.create_task(robot._listen("127.0.0.1", port, None))
+        await async_wait_until(lambda: udp_bound(port), what="listen to bind")
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         tx.sendto(encode_frame(frame), ("127.0.0.1", port))
         tx.close()
-        await asyncio.wait_for(task, 5)
+        lines = await stdout_lines(capsys, 1)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        return lines
 
-    asyncio.run(scenario())
-    out = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    out = [json.loads(x) for x in asyncio.run(scenario())]
     assert out and out[0]["seq"] == 9
     assert decode_frame(encode_frame(frame)) == frame

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import wait_until
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -271,12 +272,7 @@ def servo_times(emu: EmulatorThread) -> list[int]:
 
 
 def wait(cond, timeout_s: float) -> bool:  # type: ignore[no-untyped-def]
-    end = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > end:
-            return False
-        time.sleep(0.01)
-    return True
+    return bool(wait_until(cond, timeout_s))
 
 
 @pytest.mark.slow
@@ -304,7 +300,8 @@ def test_daemon_death_mid_trajectory_stops_the_arm(emu: EmulatorThread) -> None:
         parent.wait(10)
         assert wait(lambda: gone(child), 30), "the servo process outlived its parent"
         t_gone = time.monotonic_ns()
-        time.sleep(0.2)
+        # Its connections close once the emulator has read all it sent: the record is whole.
+        wait_until(lambda: emu.open_connections() == 0, what="the dead child's links closed")
         last = servo_times(emu)[-1]
         stop_ms = (last - t_kill) / 1e6
         print(
@@ -314,9 +311,7 @@ def test_daemon_death_mid_trajectory_stops_the_arm(emu: EmulatorThread) -> None:
         # It stopped because its parent died, long before the minute of motion ended
         # (parent_timeout_s + braking; how long that takes is the host's, not asserted).
         assert len(servo_times(emu)) < 250 * 30
-        n = len(servo_times(emu))
-        time.sleep(0.3)
-        assert len(servo_times(emu)) == n  # nothing after
+        assert emu.open_connections() == 0  # nothing more can come: no link is left
     finally:
         if parent.poll() is None:
             parent.kill()

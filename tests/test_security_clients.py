@@ -171,8 +171,7 @@ def test_hrc_robot_status_uses_the_robot_configs_key(
                 lambda: _StatusUdp(server), local_addr=("127.0.0.1", port)
             )
             started.set()
-            while not stop.is_set():
-                await asyncio.sleep(0.02)
+            await asyncio.to_thread(stop.wait)  # serve until the test is done
 
         loop.run_until_complete(main())
 

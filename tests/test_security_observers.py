@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import free_port
+from conftest import async_wait_until, free_port, stdout_lines, udp_bound
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
@@ -143,19 +143,21 @@ def test_listen_with_a_key(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
     key = key_file_trailer(str(kf))
     port = free_port()
 
-    async def scenario(trailer: Any) -> None:
-        task = asyncio.create_task(robot_cli._listen("127.0.0.1", port, 0.6, trailer))
-        await asyncio.sleep(0.2)
+    async def scenario(trailer: Any) -> list[str]:
+        task = asyncio.create_task(robot_cli._listen("127.0.0.1", port, None, trailer))
+        await async_wait_until(lambda: udp_bound(port), what="listen to bind")
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
             tx.sendto(encode_frame(FRAME, key), ("127.0.0.1", port))
             tx.sendto(encode_frame(FRAME, OTHER), ("127.0.0.1", port))
-        await asyncio.wait_for(task, 5)
+        lines = await stdout_lines(capsys, 2)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        return lines
 
-    asyncio.run(scenario(key))
-    rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    rows = [json.loads(x) for x in asyncio.run(scenario(key))]
     assert [r.get("check", r.get("reason")) for r in rows] == ["mac", "bad_trailer"]
-    asyncio.run(scenario(None))
-    rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    rows = [json.loads(x) for x in asyncio.run(scenario(None))]
     assert [r["check"] for r in rows] == ["unverified", "unverified"]
 
 

@@ -7,11 +7,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from functools import partial
 from pathlib import Path
 
 import numpy as np
+from conftest import wait_until
 
 from hrc.robot.arm.sim import SimArm
 from hrc.robot.servo.process import ServoProcess, ServoProcessConfig
@@ -48,11 +48,8 @@ def test_runs_a_trajectory_and_reports():
     sp.start()
     try:
         sp.send_trajectory(np.zeros((50, 7)))
-        deadline = time.monotonic() + 10
-        while not sp.results and time.monotonic() < deadline:
-            sp.heartbeat()
-            time.sleep(0.02)
-        assert sp.results and sp.results[0].rows_sent == 50
+        wait_until(lambda: (sp.heartbeat(), sp.results)[1], what="the result")
+        assert sp.results[0].rows_sent == 50
         assert sp.child_alive()
         ticks = sp.last_stats["ticks"]
         assert isinstance(ticks, int) and ticks > 0  # stats come with the heartbeats
@@ -70,14 +67,10 @@ def test_child_exits_when_the_parent_is_killed():
     try:
         assert parent.stdout is not None
         child = int(parent.stdout.readline())
-        time.sleep(0.3)
         assert not gone(child)
         parent.send_signal(signal.SIGKILL)
-        parent.wait(10)
-        deadline = time.monotonic() + 10
-        while not gone(child) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert gone(child)
+        parent.wait(30)
+        wait_until(lambda: gone(child), what="the child to exit after its parent")
     finally:
         if parent.poll() is None:
             parent.kill()

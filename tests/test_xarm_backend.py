@@ -55,15 +55,16 @@ def wave(seconds: float) -> np.ndarray:
 def run(sp: ServoProcess, traj: np.ndarray, timeout_s: float, *, during=None) -> object:
     n = len(sp.results)
     sp.send_trajectory(traj)
-    end = time.monotonic() + timeout_s
     started = time.monotonic()
-    while len(sp.results) == n and time.monotonic() < end:
+    todo = [during] if during is not None else []
+
+    def finished() -> bool:
         sp.heartbeat()
-        if during is not None and time.monotonic() - started > during[0]:
-            during[1]()
-            during = None
-        time.sleep(0.02)
-    assert len(sp.results) > n, "no result in time"
+        if todo and time.monotonic() - started > todo[0][0]:
+            todo.pop()[1]()  # the scenario's fault, once its moment has come
+        return len(sp.results) > n
+
+    wait_until(finished, timeout_s, "the trajectory's result")
     return sp.results[-1]
 
 

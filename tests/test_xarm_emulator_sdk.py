@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 
 import pytest
+from conftest import wait_until
 from xarm.wrapper import XArmAPI
 
 from hrc.errors import HrcError
@@ -35,13 +36,8 @@ def no_uds_redirect() -> Iterator[None]:
     assert uds_files() == []
 
 
-def wait_for(pred: Callable[[], bool], timeout_s: float = 30.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+def wait_for(pred: Callable[[], bool]) -> bool:
+    return bool(wait_until(pred))
 
 
 @pytest.fixture

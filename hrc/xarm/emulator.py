@@ -135,6 +135,11 @@ class XArmEmulator:
                 await s.wait_closed()
         self._servers.clear()
 
+    @property
+    def open_connections(self) -> int:
+        """Client connections not closed yet: one is closed only after all it sent was read."""
+        return len(self._writers)
+
     def drop_connections(self) -> int:
         """Close every client connection now (the servers keep listening); the
         number closed. For fault-injection tests: the SDK sees the controller go."""
@@ -308,6 +313,17 @@ class EmulatorThread:
 
         async def run() -> int:
             return self.emulator.drop_connections()
+
+        return asyncio.run_coroutine_threadsafe(run(), loop).result(2.0)
+
+    def open_connections(self) -> int:
+        """Client connections the emulator has not seen close yet."""
+        loop = self._loop
+        if loop is None:
+            raise HrcError("the emulator thread is not running")
+
+        async def run() -> int:
+            return self.emulator.open_connections
 
         return asyncio.run_coroutine_threadsafe(run(), loop).result(2.0)
 
