@@ -172,8 +172,10 @@ async def _relay_round_trip(spec: FaultSpec, n: int) -> tuple[list[bytes], list[
         got_up.append(data)
         for k in range(n):
             up.sendto(frame(k + 1), back)
-            if k % 10 == 0:
-                await asyncio.sleep(0.001)  # pacing, so the reader keeps up: not a wait
+            if k % 10 == 9:  # flow control: at most 10 in flight, so no socket overflows
+                await async_wait_until(
+                    lambda k=k: relay.counters["down"].get("in", 0) > k, what="the relay reading"
+                )
         def settled() -> bool:
             c = relay.counters["down"]
             return c.get("in", 0) == n and len(relay.down_model) == 0 and len(got_down) == c["out"]
